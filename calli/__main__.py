@@ -1,0 +1,3 @@
+from calli.cli import main
+
+main()

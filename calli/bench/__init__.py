@@ -1,0 +1,1 @@
+"""Benchmark: ground truth, metrics and baselines."""

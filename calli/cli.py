@@ -1,0 +1,215 @@
+"""The ``calli`` command line: one thin command per stage.
+
+Each command parses options, makes one library call and prints. Heavy libraries (torch, cv2,
+tianshou, rerun) are imported inside the commands that need them, so ``calli --help`` is instant.
+Conventions for every command: ``-`` is stdin/stdout; JSON goes to stdout when there is no
+``-o``; progress and logs go to stderr (``--quiet`` silences them); exit codes are 0 ok,
+1 input or processing error, 2 usage; errors are one line unless ``--debug``.
+"""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+app = typer.Typer(
+    name="calli",
+    help="Rewrite calligraphy: glyph image → ordered strokes → tool trajectory → paper.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+
+class _State:
+    debug = False
+    quiet = False
+
+
+state = _State()
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(stderr=True, quiet=state.quiet, highlight=False)
+
+
+def log(msg: str) -> None:
+    """A line for the user on stderr (never stdout, which pipes carry)."""
+    if not state.quiet:
+        _console().print(msg)
+
+
+def fail(msg: str, code: int = 1) -> typer.Exit:
+    sys.stderr.write(f"calli: error: {msg}\n")
+    return typer.Exit(code)
+
+
+@contextmanager
+def handled():
+    """Turn library errors into one line on stderr and an exit code, unless --debug."""
+    from calli.errors import CalliError
+
+    try:
+        yield
+    except typer.Exit:
+        raise
+    except CalliError as e:
+        if state.debug:
+            raise
+        raise fail(str(e), e.exit_code) from None
+    except KeyboardInterrupt:
+        raise fail("interrupted", 130) from None
+    except (OSError, ValueError) as e:
+        if state.debug:
+            raise
+        raise fail(str(e) or type(e).__name__) from None
+    except Exception as e:
+        if state.debug:
+            raise
+        raise fail(f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)") from None
+
+
+def _version(value: bool) -> None:
+    if value:
+        from calli import __version__
+
+        typer.echo(f"calli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or logs on stderr.")] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+) -> None:
+    state.debug = debug
+    state.quiet = quiet
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+_UNITS_MM = {"mm": 1.0, "cm": 10.0, "in": 25.4, "px": 25.4 / 96.0, "pt": 25.4 / 72.0}
+
+
+def parse_length_mm(text: str) -> float:
+    """'80mm', '8cm', '3in', '300px' (CSS px) or a bare number of mm."""
+    t = text.strip().lower()
+    for unit, k in _UNITS_MM.items():
+        if t.endswith(unit):
+            t, scale = t[: -len(unit)], k
+            break
+    else:
+        scale = 1.0
+    try:
+        value = float(t) * scale
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not a length such as 80mm, 8cm or 3in") from None
+    if not 0 < value <= 10_000:
+        raise typer.BadParameter(f"{text!r} must be between 0 and 10 m")
+    return value
+
+
+def _output_kind(out: str, fmt: str | None, default: str) -> str:
+    if fmt:
+        return fmt
+    suffix = Path(out).suffix.lower().lstrip(".")
+    return suffix if out != "-" and suffix else default
+
+
+In = Annotated[str, typer.Argument(help="Input file, or - for stdin.", show_default=False)]
+Out = Annotated[str, typer.Option("--output", "-o", help="Output file, or - for stdout.")]
+Rerun = Annotated[
+    Optional[Path], typer.Option("--rerun", help="Also log intermediate canvases to this Rerun .rrd file.")
+]
+
+
+# --------------------------------------------------------------------------- commands
+
+
+@app.command()
+def render(
+    source: In = "-",
+    output: Out = "-",
+    fmt: Annotated[
+        Optional[str], typer.Option("--format", "-f", help="png or svg (default: from the output name).")
+    ] = None,
+    size: Annotated[Optional[int], typer.Option("--size", min=8, max=8192, help="PNG width in px.")] = None,
+    order: Annotated[bool, typer.Option("--order", help="Colour strokes by writing order, blue → red, numbered.")] = False,
+    overlay: Annotated[bool, typer.Option("--overlay", help="Draw over the source glyph in grey.")] = False,
+    width: Annotated[Optional[str], typer.Option("--width", help="SVG width, e.g. 80mm (default: 1 px = 1 CSS px).")] = None,
+    rerun: Rerun = None,
+) -> None:
+    """Draw a strokes or trajectory file as PNG or SVG.
+
+    [dim]calli render strokes.json -o out.png --order[/dim]
+    """
+    with handled():
+        from calli import formats, render as r
+        from calli.io import write_atomic
+
+        kind = _output_kind(output, fmt, "png")
+        if kind not in ("png", "svg"):
+            raise fail(f"{output}: cannot write .{kind}; choose png or svg (use --format)")
+        if kind == "png" and output == "-" and sys.stdout.isatty():
+            raise fail("refusing to write a PNG to the terminal; give -o FILE.png")
+        obj = formats.load_as(source, formats.Strokes, formats.Trajectory)
+        width_mm = parse_length_mm(width) if width else None
+        data = r.svg(obj, width_mm, order=order) if kind == "svg" else r.png(obj, size, order, overlay)
+        if rerun:
+            _record_render(obj, rerun, size)
+        write_atomic(output, data, inputs=(source,))
+        if output != "-":
+            log(f"wrote {output} ({len(obj.strokes)} strokes)")
+
+
+def _record_render(obj, path: Path, size: int | None) -> None:
+    """Log the canvas after each stroke on the ``stroke`` timeline."""
+    from dataclasses import replace
+
+    from calli import render as r
+    from calli.record import Recorder
+
+    with Recorder(path, "render") as rec:
+        for i in range(len(obj.strokes)):
+            rec.set_step("stroke", i + 1)
+            rec.image("canvas", r.picture(replace(obj, strokes=obj.strokes[: i + 1]), size, order=True))
+
+
+@app.command()
+def validate(source: In = "-") -> None:
+    """Check any calli file against its schema; print its format and version, or the first error."""
+    with handled():
+        from calli import formats
+
+        obj = formats.load(source)
+        typer.echo(f"{obj.format} v{formats.CURRENT[obj.format]}: valid, {_describe(obj)}")
+
+
+def _describe(obj) -> str:
+    from calli import formats
+
+    if isinstance(obj, formats.Calibration):
+        return f"{obj.robot_model}, page {obj.page_width_mm:g}×{obj.page_height_mm:g} mm"
+    n = len(obj.strokes)
+    canvas = f"{obj.canvas.width_px}×{obj.canvas.height_px} px"
+    if isinstance(obj, formats.Trajectory):
+        return f"{obj.tool.name}, {n} strokes, {sum(len(p) for p in obj.strokes)} poses, {canvas}"
+    return f"{n} strokes, {sum(len(s.segments) for s in obj.strokes)} segments, {canvas}"
+
+
+def main() -> None:
+    app(prog_name="calli")
+
+
+if __name__ == "__main__":
+    main()

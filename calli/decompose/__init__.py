@@ -1,0 +1,1 @@
+"""Stage 1: glyph image → ordered strokes (calli.strokes v1)."""

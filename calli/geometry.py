@@ -1,0 +1,131 @@
+"""Quadratic Bézier maths shared by every stage: sampling, arc length, polylines, fitting.
+
+Arrays of segments are (N, 8): x0, y0, x1, y1, x2, y2, w0, w1 (px, full widths).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calli.formats import Segment, Stroke, Strokes
+
+
+def bezier_points(p0, p1, p2, t: np.ndarray) -> np.ndarray:
+    """Points of the quadratic Bézier at parameters t. p* are (..., 2); returns (..., len(t), 2)."""
+    p0, p1, p2 = (np.asarray(p, dtype=float)[..., None, :] for p in (p0, p1, p2))
+    t = np.asarray(t, dtype=float)[:, None]
+    u = 1.0 - t
+    return u * u * p0 + 2.0 * u * t * p1 + t * t * p2
+
+
+def bezier_tangent(p0, p1, p2, t: np.ndarray) -> np.ndarray:
+    p0, p1, p2 = (np.asarray(p, dtype=float)[..., None, :] for p in (p0, p1, p2))
+    t = np.asarray(t, dtype=float)[:, None]
+    return 2.0 * (1.0 - t) * (p1 - p0) + 2.0 * t * (p2 - p1)
+
+
+def arc_length(p0, p1, p2, n: int = 32) -> float:
+    pts = bezier_points(p0, p1, p2, np.linspace(0.0, 1.0, n + 1))
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def segment_array(stroke: Stroke) -> np.ndarray:
+    """(N, 8) array of a stroke's segments."""
+    return np.array([[*s.p0, *s.p1, *s.p2, s.w0, s.w1] for s in stroke.segments], dtype=float)
+
+
+def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
+    """Points along a stroke about ``step_px`` apart: (M, 3) of x, y, full width (px).
+
+    Widths vary linearly in t within a segment. Consecutive segments share their joint once.
+    """
+    out = []
+    for i, s in enumerate(stroke.segments):
+        n = max(2, int(np.ceil(arc_length(s.p0, s.p1, s.p2, 16) / max(step_px, 1e-3))) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        if i > 0:
+            t = t[1:]
+        xy = bezier_points(s.p0, s.p1, s.p2, t)
+        w = s.w0 + (s.w1 - s.w0) * t
+        out.append(np.column_stack([xy, w]))
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def polyline_length(pts: np.ndarray) -> float:
+    pts = np.asarray(pts, dtype=float)
+    return float(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1).sum()) if len(pts) > 1 else 0.0
+
+
+def resample_polyline(pts: np.ndarray, step_px: float) -> np.ndarray:
+    """Resample a polyline (M, D ≥ 2) at equal arc length; extra columns are interpolated."""
+    pts = np.asarray(pts, dtype=float)
+    if len(pts) < 2:
+        return pts.copy()
+    d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1))]
+    if d[-1] <= 0:
+        return pts[:1].copy()
+    n = max(2, int(np.ceil(d[-1] / step_px)) + 1)
+    s = np.linspace(0.0, d[-1], n)
+    return np.column_stack([np.interp(s, d, pts[:, k]) for k in range(pts.shape[1])])
+
+
+def fit_quadratic(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Least-squares quadratic Bézier through a polyline (M, 2) with fixed end points.
+
+    Returns p0, p1, p2 and the largest distance from a polyline point to the fitted curve's
+    sample at the same chord-length parameter.
+    """
+    pts = np.asarray(pts, dtype=float)[:, :2]
+    p0, p2 = pts[0], pts[-1]
+    if len(pts) < 3:
+        return p0, (p0 + p2) / 2, p2, 0.0
+    d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+    t = d / d[-1] if d[-1] > 0 else np.linspace(0, 1, len(pts))
+    u = 1 - t
+    a = 2 * u * t
+    rhs = pts - (u * u)[:, None] * p0 - (t * t)[:, None] * p2
+    denom = float(a @ a)
+    p1 = (a @ rhs) / denom if denom > 1e-12 else (p0 + p2) / 2
+    fit = (u * u)[:, None] * p0 + a[:, None] * p1 + (t * t)[:, None] * p2
+    return p0, p1, p2, float(np.linalg.norm(fit - pts, axis=1).max())
+
+
+def polyline_to_stroke(pts: np.ndarray, widths: np.ndarray, tol_px: float = 1.0) -> Stroke:
+    """Fit a polyline with per-point full widths by consecutive quadratic Béziers.
+
+    Splits recursively at the worst point until every piece fits within ``tol_px``.
+    """
+    pts = np.asarray(pts, dtype=float)
+    widths = np.asarray(widths, dtype=float)
+    if len(pts) == 1:
+        pts = np.vstack([pts, pts + [0.5, 0.0]])
+        widths = np.r_[widths, widths]
+    segs: list[Segment] = []
+
+    def rec(i: int, j: int) -> None:
+        p0, p1, p2, err = fit_quadratic(pts[i : j + 1])
+        if err <= tol_px or j - i < 4:
+            segs.append(Segment(tuple(p0), tuple(p1), tuple(p2), float(widths[i]), float(widths[j])))
+            return
+        # Split at the point farthest from the chord: corners end up as segment joints.
+        chord = pts[j] - pts[i]
+        rel = pts[i + 1 : j] - pts[i]
+        nrm = np.hypot(*chord)
+        dist = np.abs(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]) / nrm if nrm > 0 else np.hypot(rel[:, 0], rel[:, 1])
+        k = i + 1 + int(np.argmax(dist))
+        rec(i, k)
+        rec(k, j)
+
+    rec(0, len(pts) - 1)
+    return Stroke(tuple(segs))
+
+
+def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:
+    """x0, y0, x1, y1 of all control points, widened by half the widths."""
+    arrs = [segment_array(s) for s in strokes.strokes if s.segments]
+    if not arrs:
+        return (0.0, 0.0, 0.0, 0.0)
+    a = np.concatenate(arrs)
+    xs, ys = a[:, [0, 2, 4]], a[:, [1, 3, 5]]
+    h = a[:, 6:8].max() / 2
+    return (xs.min() - h, ys.min() - h, xs.max() + h, ys.max() + h)

@@ -1,0 +1,87 @@
+"""Files in and out: atomic writes, stdin/stdout, and reading glyph images of any kind."""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from calli.errors import InputError
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".gif", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
+MAX_IMAGE_PX = 8192
+
+
+def write_atomic(dest: str | Path, data: bytes | str, *, inputs: tuple = ()) -> None:
+    """Write ``data`` to ``dest`` (or stdout for ``-``) via a temporary file and a rename.
+
+    A crash or an error never leaves a partial file, and an input file is never overwritten.
+    """
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    if str(dest) == "-":
+        sys.stdout.buffer.write(data)
+        sys.stdout.buffer.flush()
+        return
+    dest = Path(dest)
+    parent = dest.parent if str(dest.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{dest}: the folder {parent} does not exist")
+    if dest.is_dir():
+        raise InputError(f"{dest}: is a folder, expected a file name")
+    for src in inputs:
+        if str(src) != "-" and Path(src).exists() and dest.exists() and os.path.samefile(src, dest):
+            raise InputError(f"{dest}: refusing to overwrite the input file")
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_image_bytes(data: bytes, name: str = "image") -> np.ndarray:
+    """Decode an image (any format Pillow reads) to float grey in [0, 1], alpha composited on white."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not data:
+        raise InputError(f"{name}: the file is empty")
+    try:
+        img = Image.open(io.BytesIO(data))
+        img.load()
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError):
+        raise InputError(f"{name}: not an image, or a corrupt one") from None
+    if img.width > MAX_IMAGE_PX or img.height > MAX_IMAGE_PX:
+        raise InputError(f"{name}: {img.width}×{img.height} px is larger than the {MAX_IMAGE_PX} px limit")
+    if img.mode in ("RGBA", "LA", "PA") or (img.mode == "P" and "transparency" in img.info):
+        rgba = img.convert("RGBA")
+        white = Image.new("RGBA", rgba.size, (255, 255, 255, 255))
+        img = Image.alpha_composite(white, rgba)
+    return np.asarray(img.convert("L"), dtype=np.float32) / 255.0
+
+
+def read_image(source: str | Path) -> np.ndarray:
+    """An image file, or image bytes on stdin for ``-``."""
+    if str(source) == "-":
+        return read_image_bytes(sys.stdin.buffer.read(), "stdin")
+    path = Path(source)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, expected an image")
+    return read_image_bytes(path.read_bytes(), str(path))
+
+
+def png_bytes(img: np.ndarray) -> bytes:
+    """uint8 grey (H, W) or RGB (H, W, 3) → PNG bytes."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(img, dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()

@@ -1,0 +1,1 @@
+"""Stage 2: coarse strokes → tool-aware trajectory (calli.trajectory v1)."""
