@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -72,7 +72,9 @@ def handled():
     except Exception as e:
         if state.debug:
             raise
-        raise fail(f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)") from None
+        raise fail(
+            f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)"
+        ) from None
 
 
 def _version(value: bool) -> None:
@@ -85,8 +87,12 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or logs on stderr.")] = False,
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress or logs on stderr.")
+    ] = False,
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
     ] = False,
@@ -129,7 +135,8 @@ def _output_kind(out: str, fmt: str | None, default: str) -> str:
 In = Annotated[str, typer.Argument(help="Input file, or - for stdin.", show_default=False)]
 Out = Annotated[str, typer.Option("--output", "-o", help="Output file, or - for stdout.")]
 Rerun = Annotated[
-    Optional[Path], typer.Option("--rerun", help="Also log intermediate canvases to this Rerun .rrd file.")
+    Path | None,
+    typer.Option("--rerun", help="Also log intermediate canvases to this Rerun .rrd file."),
 ]
 
 
@@ -141,12 +148,22 @@ def render(
     source: In = "-",
     output: Out = "-",
     fmt: Annotated[
-        Optional[str], typer.Option("--format", "-f", help="png or svg (default: from the output name).")
+        str | None,
+        typer.Option("--format", "-f", help="png or svg (default: from the output name)."),
     ] = None,
-    size: Annotated[Optional[int], typer.Option("--size", min=8, max=8192, help="PNG width in px.")] = None,
-    order: Annotated[bool, typer.Option("--order", help="Colour strokes by writing order, blue → red, numbered.")] = False,
-    overlay: Annotated[bool, typer.Option("--overlay", help="Draw over the source glyph in grey.")] = False,
-    width: Annotated[Optional[str], typer.Option("--width", help="SVG width, e.g. 80mm (default: 1 px = 1 CSS px).")] = None,
+    size: Annotated[
+        int | None, typer.Option("--size", min=8, max=8192, help="PNG width in px.")
+    ] = None,
+    order: Annotated[
+        bool, typer.Option("--order", help="Colour strokes by writing order, blue → red, numbered.")
+    ] = False,
+    overlay: Annotated[
+        bool, typer.Option("--overlay", help="Draw over the source glyph in grey.")
+    ] = False,
+    width: Annotated[
+        str | None,
+        typer.Option("--width", help="SVG width, e.g. 80mm (default: 1 px = 1 CSS px)."),
+    ] = None,
     rerun: Rerun = None,
 ) -> None:
     """Draw a strokes or trajectory file as PNG or SVG.
@@ -154,7 +171,8 @@ def render(
     [dim]calli render strokes.json -o out.png --order[/dim]
     """
     with handled():
-        from calli import formats, render as r
+        from calli import formats
+        from calli import render as r
         from calli.io import write_atomic
 
         kind = _output_kind(output, fmt, "png")
@@ -164,7 +182,9 @@ def render(
             raise fail("refusing to write a PNG to the terminal; give -o FILE.png")
         obj = formats.load_as(source, formats.Strokes, formats.Trajectory)
         width_mm = parse_length_mm(width) if width else None
-        data = r.svg(obj, width_mm, order=order) if kind == "svg" else r.png(obj, size, order, overlay)
+        data = (
+            r.svg(obj, width_mm, order=order) if kind == "svg" else r.png(obj, size, order, overlay)
+        )
         if rerun:
             _record_render(obj, rerun, size)
         write_atomic(output, data, inputs=(source,))
@@ -182,7 +202,9 @@ def _record_render(obj, path: Path, size: int | None) -> None:
     with Recorder(path, "render") as rec:
         for i in range(len(obj.strokes)):
             rec.set_step("stroke", i + 1)
-            rec.image("canvas", r.picture(replace(obj, strokes=obj.strokes[: i + 1]), size, order=True))
+            rec.image(
+                "canvas", r.picture(replace(obj, strokes=obj.strokes[: i + 1]), size, order=True)
+            )
 
 
 @app.command()

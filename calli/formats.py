@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import io
+import itertools
 import json
 import math
 from collections.abc import Callable
@@ -255,7 +256,9 @@ def validate(doc: Any) -> tuple[str, int]:
         )
     bad = _non_finite(doc, [])
     if bad is not None:
-        raise FormatError("must be a finite number (NaN and infinity are not allowed)", _json_path(bad))
+        raise FormatError(
+            "must be a finite number (NaN and infinity are not allowed)", _json_path(bad)
+        )
     errors = sorted(_validator(fmt, version).iter_errors(doc), key=lambda e: list(e.absolute_path))
     if errors:
         # The deepest error on the first bad path says the most.
@@ -273,7 +276,9 @@ def upgrade(doc: dict) -> dict:
     while fmt in CURRENT and isinstance(version, int) and version < CURRENT[fmt]:
         step = UPGRADES.get((fmt, version))
         if step is None:
-            raise VersionError(f"{fmt} v{version} is too old and no upgrade to v{version + 1} exists")
+            raise VersionError(
+                f"{fmt} v{version} is too old and no upgrade to v{version + 1} exists"
+            )
         doc = step(doc)
         if doc.get("version") != version + 1:
             raise RuntimeError(f"upgrade of {fmt} v{version} did not produce v{version + 1}")
@@ -295,7 +300,9 @@ def parse_json(text: str | bytes, name: str = "input") -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise InputError(f"{name}: not JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
+        raise InputError(
+            f"{name}: not JSON ({e.msg} at line {e.lineno} column {e.colno})"
+        ) from None
 
 
 def read_source(source: str | Path) -> bytes:
@@ -406,7 +413,7 @@ def _build_calibration(doc: dict) -> Calibration:
     ws = [k[0] for k in knots]
     if wz["kind"] == "linear" and len(knots) != 2:
         raise FormatError("a linear map has exactly 2 knots", "width_to_z.knots")
-    if any(b <= a for a, b in zip(ws, ws[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(ws)):
         raise FormatError("knot widths must increase strictly", "width_to_z.knots")
     lim = doc["limits"]
     ws_ = lim["workspace"]
@@ -420,18 +427,24 @@ def _build_calibration(doc: dict) -> Calibration:
         pen_up_mm=float(doc["z"]["pen_up_mm"]),
         touch_mm=float(doc["z"]["touch_mm"]),
         width_to_z=WidthToZ(
-            wz["kind"], knots, (float(wz["domain_mm"][0]), float(wz["domain_mm"][1])),
+            wz["kind"],
+            knots,
+            (float(wz["domain_mm"][0]), float(wz["domain_mm"][1])),
             wz.get("residual_rms_mm"),
         ),
         speed_mm_s=float(lim["speed_mm_s"]),
         accel_mm_s2=float(lim["accel_mm_s2"]),
         workspace=Workspace(
-            float(ws_["r_min_mm"]), float(ws_["r_max_mm"]), float(ws_["z_min_mm"]),
+            float(ws_["r_min_mm"]),
+            float(ws_["r_max_mm"]),
+            float(ws_["z_min_mm"]),
             float(ws_["z_max_mm"]),
         ),
         tool=doc.get("tool"),
         created=doc.get("created"),
-        measurements=tuple((float(m["z_mm"]), float(m["width_mm"])) for m in doc.get("measurements", [])),
+        measurements=tuple(
+            (float(m["z_mm"]), float(m["width_mm"])) for m in doc.get("measurements", [])
+        ),
         extra=_extra(doc, known),
     )
 
@@ -451,7 +464,9 @@ def _r(x: float, nd: int = 3) -> float:
 
 
 def _glyph_doc(png: bytes | None) -> dict:
-    return {"glyph": {"encoding": "png;base64", "data": base64.b64encode(png).decode()}} if png else {}
+    return (
+        {"glyph": {"encoding": "png;base64", "data": base64.b64encode(png).decode()}} if png else {}
+    )
 
 
 def _prov_doc(p: Provenance) -> dict:
@@ -516,7 +531,11 @@ def to_dict(obj: CalliFile) -> dict:
                 "kind": wz.kind,
                 "knots": [list(k) for k in wz.knots],
                 "domain_mm": list(wz.domain_mm),
-                **({"residual_rms_mm": wz.residual_rms_mm} if wz.residual_rms_mm is not None else {}),
+                **(
+                    {"residual_rms_mm": wz.residual_rms_mm}
+                    if wz.residual_rms_mm is not None
+                    else {}
+                ),
             },
             "limits": {
                 "speed_mm_s": obj.speed_mm_s,
@@ -565,4 +584,3 @@ def decode_glyph(png: bytes) -> np.ndarray:
     except Exception:
         raise FormatError("is not a PNG image", "glyph.data") from None
     return np.asarray(img) < 128
-

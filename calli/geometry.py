@@ -69,11 +69,22 @@ def resample_polyline(pts: np.ndarray, step_px: float) -> np.ndarray:
     return np.column_stack([np.interp(s, d, pts[:, k]) for k in range(pts.shape[1])])
 
 
-def fit_quadratic(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def _solve_control(pts: np.ndarray, t: np.ndarray, p0: np.ndarray, p2: np.ndarray) -> np.ndarray:
+    u = 1 - t
+    a = 2 * u * t
+    rhs = pts - (u * u)[:, None] * p0 - (t * t)[:, None] * p2
+    denom = float(a @ a)
+    return (a @ rhs) / denom if denom > 1e-12 else (p0 + p2) / 2
+
+
+def fit_quadratic(
+    pts: np.ndarray, iterations: int = 3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Least-squares quadratic Bézier through a polyline (M, 2) with fixed end points.
 
-    Returns p0, p1, p2 and the largest distance from a polyline point to the fitted curve's
-    sample at the same chord-length parameter.
+    Starts from chord-length parameters and re-projects each point onto the curve a few times
+    (the usual alternating fit). Returns p0, p1, p2 and the largest distance from a polyline
+    point to the curve.
     """
     pts = np.asarray(pts, dtype=float)[:, :2]
     p0, p2 = pts[0], pts[-1]
@@ -81,13 +92,13 @@ def fit_quadratic(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
         return p0, (p0 + p2) / 2, p2, 0.0
     d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
     t = d / d[-1] if d[-1] > 0 else np.linspace(0, 1, len(pts))
-    u = 1 - t
-    a = 2 * u * t
-    rhs = pts - (u * u)[:, None] * p0 - (t * t)[:, None] * p2
-    denom = float(a @ a)
-    p1 = (a @ rhs) / denom if denom > 1e-12 else (p0 + p2) / 2
-    fit = (u * u)[:, None] * p0 + a[:, None] * p1 + (t * t)[:, None] * p2
-    return p0, p1, p2, float(np.linalg.norm(fit - pts, axis=1).max())
+    dense_t = np.linspace(0.0, 1.0, 4 * len(pts) + 16)
+    for _ in range(iterations + 1):
+        p1 = _solve_control(pts, t, p0, p2)
+        curve = bezier_points(p0, p1, p2, dense_t)
+        dist = np.linalg.norm(pts[:, None, :] - curve[None, :, :], axis=2)  # (M, K)
+        t = dense_t[np.argmin(dist, axis=1)]
+    return p0, p1, p2, float(dist.min(axis=1).max())
 
 
 def polyline_to_stroke(pts: np.ndarray, widths: np.ndarray, tol_px: float = 1.0) -> Stroke:
@@ -105,13 +116,19 @@ def polyline_to_stroke(pts: np.ndarray, widths: np.ndarray, tol_px: float = 1.0)
     def rec(i: int, j: int) -> None:
         p0, p1, p2, err = fit_quadratic(pts[i : j + 1])
         if err <= tol_px or j - i < 4:
-            segs.append(Segment(tuple(p0), tuple(p1), tuple(p2), float(widths[i]), float(widths[j])))
+            segs.append(
+                Segment(tuple(p0), tuple(p1), tuple(p2), float(widths[i]), float(widths[j]))
+            )
             return
         # Split at the point farthest from the chord: corners end up as segment joints.
         chord = pts[j] - pts[i]
         rel = pts[i + 1 : j] - pts[i]
         nrm = np.hypot(*chord)
-        dist = np.abs(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]) / nrm if nrm > 0 else np.hypot(rel[:, 0], rel[:, 1])
+        dist = (
+            np.abs(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]) / nrm
+            if nrm > 0
+            else np.hypot(rel[:, 0], rel[:, 1])
+        )
         k = i + 1 + int(np.argmax(dist))
         rec(i, k)
         rec(k, j)

@@ -47,7 +47,7 @@ def write_atomic(dest: str | Path, data: bytes | str, *, inputs: tuple = ()) -> 
 
 
 def read_image_bytes(data: bytes, name: str = "image") -> np.ndarray:
-    """Decode an image (any format Pillow reads) to float grey in [0, 1], alpha composited on white."""
+    """Decode any image Pillow reads to float grey in [0, 1], alpha composited on white."""
     from PIL import Image, UnidentifiedImageError
 
     if not data:
@@ -58,7 +58,9 @@ def read_image_bytes(data: bytes, name: str = "image") -> np.ndarray:
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError):
         raise InputError(f"{name}: not an image, or a corrupt one") from None
     if img.width > MAX_IMAGE_PX or img.height > MAX_IMAGE_PX:
-        raise InputError(f"{name}: {img.width}×{img.height} px is larger than the {MAX_IMAGE_PX} px limit")
+        raise InputError(
+            f"{name}: {img.width}×{img.height} px is larger than the {MAX_IMAGE_PX} px limit"
+        )
     if img.mode in ("RGBA", "LA", "PA") or (img.mode == "P" and "transparency" in img.info):
         rgba = img.convert("RGBA")
         white = Image.new("RGBA", rgba.size, (255, 255, 255, 255))

@@ -21,7 +21,9 @@ class Recorder:
             rec.image("canvas", img)
     """
 
-    def __init__(self, path: str | Path | None, application: str = "calli", recording_id: str | None = None):
+    def __init__(
+        self, path: str | Path | None, application: str = "calli", recording_id: str | None = None
+    ):
         self.path = Path(path) if path else None
         self.application = application
         self.recording_id = recording_id or application
@@ -36,7 +38,9 @@ class Recorder:
             import rerun as rr
 
             self._rr = rr
-            self._rec = rr.RecordingStream(f"calli_{self.application}", recording_id=self.recording_id)
+            self._rec = rr.RecordingStream(
+                f"calli_{self.application}", recording_id=self.recording_id
+            )
             if not self.path.parent.is_dir():
                 from calli.errors import InputError
 
@@ -66,7 +70,9 @@ class Recorder:
 
     def strips(self, entity: str, strips: list[np.ndarray], radii: float | None = None) -> None:
         if self._rec is not None:
-            self._rec.log(entity, self._rr.LineStrips2D([np.asarray(s)[:, :2] for s in strips], radii=radii))
+            self._rec.log(
+                entity, self._rr.LineStrips2D([np.asarray(s)[:, :2] for s in strips], radii=radii)
+            )
 
     def points(self, entity: str, pts: np.ndarray, radii: float | np.ndarray | None = None) -> None:
         if self._rec is not None:

@@ -28,7 +28,9 @@ def _scale_for(obj: CalliFile, size: int | None) -> tuple[float, int, int]:
     s = 1.0 if size is None else size / w
     out_w, out_h = max(1, round(w * s)), max(1, round(h * s))
     if max(out_w, out_h) > MAX_RENDER_PX:
-        raise ValueError(f"the rendering would be {out_w}×{out_h} px, over the {MAX_RENDER_PX} px limit")
+        raise ValueError(
+            f"the rendering would be {out_w}×{out_h} px, over the {MAX_RENDER_PX} px limit"
+        )
     return s, out_w, out_h
 
 
@@ -49,17 +51,31 @@ def _draw_centreline(img: np.ndarray, xyw: np.ndarray, s: float, colour) -> None
 
     for x, y, w in xyw:
         r = max(w * s / 2.0, 0.5)
-        cv2.circle(img, (round(x * s * _ONE), round(y * s * _ONE)), round(r * _ONE), colour, -1, cv2.LINE_AA, _SHIFT)
+        cv2.circle(
+            img,
+            (round(x * s * _ONE), round(y * s * _ONE)),
+            round(r * _ONE),
+            colour,
+            -1,
+            cv2.LINE_8,
+            _SHIFT,
+        )
 
 
-def _draw_footprints(img: np.ndarray, tool, pts: np.ndarray, s: float, canvas_w: float, colour) -> None:
+def _draw_footprints(
+    img: np.ndarray, tool, pts: np.ndarray, s: float, canvas_w: float, colour
+) -> None:
     import cv2
 
     prev = None
     for x, y, r, th in pts:
         poly = tool.polygon(x * s, y * s, r * s, th, canvas_w * s)
-        shape = poly if prev is None else cv2.convexHull(np.vstack([prev, poly]).astype(np.float32))[:, 0]
-        cv2.fillConvexPoly(img, np.round(shape * _ONE).astype(np.int32), colour, cv2.LINE_AA, _SHIFT)
+        shape = (
+            poly
+            if prev is None
+            else cv2.convexHull(np.vstack([prev, poly]).astype(np.float32))[:, 0]
+        )
+        cv2.fillConvexPoly(img, np.round(shape * _ONE).astype(np.int32), colour, cv2.LINE_8, _SHIFT)
         prev = poly
 
 
@@ -72,6 +88,22 @@ def ink(obj: Strokes | Trajectory, size: int | None = None) -> np.ndarray:
 
 
 def _draw(obj: Strokes | Trajectory, img: np.ndarray, s: float, colours) -> None:
+    """Draw onto ``img`` through a supersampled canvas, so edge pixels get their true coverage.
+
+    (OpenCV's anti-aliased fills widen shapes by about a pixel; box-filtering a 4× drawing
+    does not.)
+    """
+    import cv2
+
+    h, w = img.shape[:2]
+    ss = 4 if max(h, w) <= 2048 else 2 if max(h, w) <= 4096 else 1
+    big = cv2.resize(img, (w * ss, h * ss), interpolation=cv2.INTER_NEAREST) if ss > 1 else img
+    _draw_big(obj, big, s * ss, colours)
+    if ss > 1:
+        img[...] = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def _draw_big(obj: Strokes | Trajectory, img: np.ndarray, s: float, colours) -> None:
     if isinstance(obj, Strokes):
         for stroke, c in zip(obj.strokes, colours, strict=False):
             _draw_centreline(img, sample_stroke(stroke, step_px=0.5 / max(s, 1e-6)), s, _c(c))
@@ -112,12 +144,25 @@ def picture(
         fs = max(0.3, min(w, h) / 700)
         for i, (x, y) in enumerate(stroke_starts(obj)):
             org = (int(x * s) + 2, int(y * s) - 2)
-            cv2.putText(img, str(i + 1), org, cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 3, cv2.LINE_AA)
-            cv2.putText(img, str(i + 1), org, cv2.FONT_HERSHEY_SIMPLEX, fs, _c(colours[i] // 2), 1, cv2.LINE_AA)
+            cv2.putText(
+                img, str(i + 1), org, cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 3, cv2.LINE_AA
+            )
+            cv2.putText(
+                img,
+                str(i + 1),
+                org,
+                cv2.FONT_HERSHEY_SIMPLEX,
+                fs,
+                _c(colours[i] // 2),
+                1,
+                cv2.LINE_AA,
+            )
     return img
 
 
-def png(obj: Strokes | Trajectory, size: int | None = None, order: bool = False, overlay: bool = False) -> bytes:
+def png(
+    obj: Strokes | Trajectory, size: int | None = None, order: bool = False, overlay: bool = False
+) -> bytes:
     from calli.io import png_bytes
 
     return png_bytes(picture(obj, size, order, overlay))
@@ -155,7 +200,9 @@ def svg(obj: Strokes | Trajectory, width_mm: float | None = None, order: bool = 
     )
     dwg.attribs["xmlns:inkscape"] = INKSCAPE_NS
     kind = "strokes" if isinstance(obj, Strokes) else f"{obj.tool.name} trajectory"
-    layer = dwg.g(id="layer1", **{"inkscape:groupmode": "layer", "inkscape:label": f"1 calli {kind}"})
+    layer = dwg.g(
+        id="layer1", **{"inkscape:groupmode": "layer", "inkscape:label": f"1 calli {kind}"}
+    )
     layer.attribs.update(fill="none", stroke="black")
     layer.attribs["stroke-linecap"] = "round"
     layer.attribs["stroke-linejoin"] = "round"

@@ -52,8 +52,10 @@ class Brush:
     def tip_length_px(self, r_px: float, canvas_w: float) -> float:
         return self.tip_a * canvas_w + self.tip_b * r_px
 
-    def polygon(self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float) -> np.ndarray:
-        """Convex outline (K, 2) in px: the disc's far arc, closed by the two tangents to the tip."""
+    def polygon(
+        self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
+    ) -> np.ndarray:
+        """Convex outline (K, 2) in px: the disc's far arc, closed by two tangents to the tip."""
         r = max(float(r_px), 0.5)
         length = max(self.tip_length_px(r, canvas_w), r * 1.0001)
         th = math.radians(theta_deg)
@@ -94,7 +96,9 @@ class Fude:
     name = "fude"
     controls_theta = True
 
-    def polygon(self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float) -> np.ndarray:
+    def polygon(
+        self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
+    ) -> np.ndarray:
         r = max(float(r_px), 0.5)
         a = self.aspect * r
         th = math.radians(theta_deg)
@@ -133,13 +137,17 @@ class Marker:
     name = "marker"
     controls_theta = True
 
-    def polygon(self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float) -> np.ndarray:
+    def polygon(
+        self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
+    ) -> np.ndarray:
         hl, ht = self.length * canvas_w / 2, max(self.thickness * canvas_w / 2, 0.5)
         th = math.radians(theta_deg)
         u = np.array([math.cos(th), math.sin(th)])
         v = np.array([-u[1], u[0]])
         c = np.array([x, y])
-        return np.array([c + hl * u + ht * v, c - hl * u + ht * v, c - hl * u - ht * v, c + hl * u - ht * v])
+        return np.array(
+            [c + hl * u + ht * v, c - hl * u + ht * v, c - hl * u - ht * v, c + hl * u - ht * v]
+        )
 
     def fixed_r_px(self, canvas_w: float) -> float:
         return self.thickness * canvas_w / 2

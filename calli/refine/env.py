@@ -1,0 +1,393 @@
+"""CalliEnv: a gymnasium environment in which an agent writes one coarse stroke with a tool.
+
+Stage 2 of CalliRewrite (§III-B). The coarse strokes are sampled into points P_i; at every
+step the agent places the tool at P_i + offset and the tool's footprint is stamped on a local
+canvas. Nothing here imports tianshou: the env is usable with any RL library.
+
+Episode = one stroke (not one glyph, as the authors did). Why: with the authors' whole-glyph
+episodes of several hundred steps and γ = 0.9, the terminal IoU reward is discounted to nothing
+before it reaches the first strokes (0.9^100 ≈ 3e-5), so early strokes learn from shaping
+alone. A stroke has 5–60 points, so with γ = 0.95 the IoU signal reaches every step, episodes
+are many and short (better for a replay buffer mixed over glyphs), and a policy trained on
+strokes generalises to any glyph. The IoU is measured on the stroke's *territory*: the glyph
+pixels closer to this stroke's centreline than to any other coarse stroke's.
+
+State (9 floats, all in [-1, 1]), the paper's (h, r, l, θ, ρ, δx, δy, vx, vy):
+    h      progress along the stroke of the point about to be written, i / (N - 1);
+    r      contour distance at the last placed position (the authors' r), capped by the tool
+           and divided by that cap (brush/fude: the pressed size; marker: half its long side);
+    l      tool length of the last pose over its largest value (brush tip length, fude
+           semi-major axis; the rigid marker: 1);
+    θ      last tool angle relative to the stroke direction at the next point, wrapped, / 180°:
+           relative, because the footprint's width across the motion depends only on that;
+    ρ      curvature at the next point: sin(turn / 2) of the polyline there, 1 at stroke ends;
+    δx,δy  the previous action's offset (the raw action, along and across the stroke);
+    vx,vy  unit direction of the stroke at the next point, (P_{i+1} - P_{i-1}) normalised.
+
+Action (Box [-1, 1]): (δ_along, δ_across) × ``max_offset`` · W, an offset of P_i expressed in
+the stroke's frame (so that a policy is rotation-invariant), plus, for the fude pen and the flat
+marker whose orientation the wrist controls, a turn of θ in units of the tool's turn step.
+
+Rewards, per step t of a T-point stroke (the paper's eq. 1–3, with the sum split over steps):
+    shape    R_ada / T, where for h in [0.2, 0.8]
+             R_ada = -sqrt(1/ρ_t) · |1/ρ_t - 1/ρ_{t-1}|, ρ = r / r_cap (the width-smoothness
+             term in dimensionless units), and at the ends R_ada = (o_in - o_out) / o_tool,
+             o_* counted over the pixels of this step's footprint;
+    IoU      80 · IoU(I', I) on the territory. With ``dense_iou`` (default) it is paid as
+             80 · (IoU_t - IoU_{t-1}) every step, a potential-based shaping whose undiscounted
+             sum is exactly the terminal 80 · IoU; with ``dense_iou=False`` it is paid once, at
+             the end, as in the paper.
+IoU here is |I' ∩ T| / (|T| + |I' \\ G|): ink on other strokes' glyph pixels is neither
+rewarded nor penalised, ink outside the glyph is.
+
+r comes from the distance to the glyph contour, the cheap equivalent (cv2.distanceTransform of
+the mask, bilinear) of the authors' pointPolygonTest, capped by the tool. Stamping uses the
+foundation tool models (calli.utensils) and draws, like calli.render, each footprint plus the
+convex hull of consecutive footprints, binary, inside a window around the stroke only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import gymnasium as gym
+import numpy as np
+
+from calli.formats import Strokes, decode_glyph
+from calli.geometry import resample_polyline, sample_stroke
+from calli.utensils import Fude, Marker, Utensil, get_tool, wrap_deg
+
+ENV_ID = "calli/CalliEnv-v0"
+OBS_DIM = 9
+IOU_SCALE = 80.0
+_SHIFT = 4
+_ONE = 1 << _SHIFT
+
+
+def action_dim(tool: str | Utensil) -> int:
+    """2 offsets, plus a turn for tools whose angle the wrist sets."""
+    t = get_tool(tool) if isinstance(tool, str) else tool
+    return 3 if t.controls_theta else 2
+
+
+def r_cap_px(tool: Utensil, canvas_w: float) -> float:
+    """The largest contour distance the tool can fill: its size cap (marker: half its length)."""
+    if isinstance(tool, Marker):
+        return tool.length * canvas_w / 2
+    return tool.r_max * canvas_w
+
+
+def stroke_points(strokes: Strokes, step_px: float, extend: int = 1) -> list[np.ndarray]:
+    """Points P_i (N, 2) of each coarse stroke, ``step_px`` apart, with ``extend`` points
+    extrapolated past each end: skeleton-like strokes stop short of the ink's ends, and the
+    agent can only reach as far as an offset from a point."""
+    out = []
+    for st in strokes.strokes:
+        xy = resample_polyline(sample_stroke(st, step_px=1.0)[:, :2], step_px)
+        if len(xy) == 1:
+            xy = np.vstack([xy, xy + [0.5, 0.0]])
+        for _ in range(extend):
+            d0, d1 = xy[0] - xy[1], xy[-1] - xy[-2]
+            n0, n1 = np.hypot(*d0), np.hypot(*d1)
+            head = xy[0] + d0 / max(n0, 1e-6) * step_px
+            tail = xy[-1] + d1 / max(n1, 1e-6) * step_px
+            xy = np.vstack([head, xy, tail])
+        out.append(xy)
+    return out
+
+
+def directions(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions (N, 2) from P_{i-1} to P_{i+1}, and curvature sin(turn/2) (N,)."""
+    d = np.gradient(xy, axis=0)
+    v = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    rho = np.ones(len(xy))
+    if len(xy) > 2:
+        a, b = xy[1:-1] - xy[:-2], xy[2:] - xy[1:-1]
+        cos = (a * b).sum(1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9)
+        rho[1:-1] = np.sqrt(np.clip((1 - cos) / 2, 0, 1))  # sin(turn / 2)
+    return v, rho
+
+
+@dataclass
+class Glyph:
+    """A glyph prepared once for many episodes: mask, contour distance, points, territories."""
+
+    mask: np.ndarray  # (H, W) bool, True = ink
+    dist: np.ndarray  # (H, W) float32, px to the nearest background pixel
+    points: list[np.ndarray]  # per stroke (N, 2) px
+    territory: np.ndarray  # (H, W) int16: index of the nearest stroke on ink, -1 elsewhere
+    canvas_w: int
+
+    @classmethod
+    def from_strokes(cls, strokes: Strokes, step_px: float | None = None, extend: int = 1) -> Glyph:
+        if strokes.glyph_png is None:
+            raise ValueError("the strokes carry no glyph image; refinement needs the glyph")
+        mask = decode_glyph(strokes.glyph_png)
+        w = strokes.canvas.width_px
+        if mask.shape != (strokes.canvas.height_px, w):
+            mask = cv2.resize(mask.astype(np.uint8), (w, strokes.canvas.height_px), interpolation=cv2.INTER_NEAREST) > 0
+        step = step_px if step_px is not None else 4.0 * w / 256
+        pts = stroke_points(strokes, step, extend)
+        return cls(mask, contour_distance(mask), pts, territories(mask, pts), w)
+
+
+def contour_distance(mask: np.ndarray) -> np.ndarray:
+    return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
+
+
+def territories(mask: np.ndarray, points: Sequence[np.ndarray]) -> np.ndarray:
+    """Each ink pixel's nearest coarse stroke (by its centreline), -1 off the ink."""
+    h, w = mask.shape
+    lab = np.zeros((h, w), np.int32)
+    for k in range(len(points) - 1, -1, -1):
+        p = np.round(points[k] * _ONE).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(lab, [p], False, k + 1, 1, cv2.LINE_8, _SHIFT)
+    out = np.full((h, w), -1, np.int16)
+    if lab.max() == 0:
+        return out
+    _, labels = cv2.distanceTransformWithLabels((lab == 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    zero = lab == 0
+    owner = np.zeros(labels.max() + 1, np.int32)
+    owner[labels[~zero]] = lab[~zero]  # label id of each centreline pixel → its stroke
+    out[mask] = owner[labels[mask]] - 1
+    return out
+
+
+def _bilinear(img: np.ndarray, x: float, y: float) -> float:
+    h, w = img.shape
+    x, y = min(max(x, 0.0), w - 1.001), min(max(y, 0.0), h - 1.001)
+    x0, y0 = int(x), int(y)
+    fx, fy = x - x0, y - y0
+    a = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
+    b = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    return float(a * (1 - fy) + b * fy)
+
+
+class CalliEnv(gym.Env):
+    """One stroke of one glyph per episode; see the module docstring for state and rewards.
+
+    ``glyphs`` are coarse Strokes carrying their glyph image; None gives synthetic glyphs
+    (random Béziers and perturbed coarse strokes), enough for tests and the env checker.
+    ``reset(options={"glyph": g, "stroke": k})`` picks a glyph index and a stroke.
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012
+
+    def __init__(
+        self,
+        tool: str = "brush",
+        glyphs: Sequence[Strokes] | None = None,
+        *,
+        max_offset: float = 0.025,
+        step_px: float | None = None,
+        extend: int = 1,
+        dense_iou: bool = True,
+        n_synthetic: int = 16,
+        synthetic_seed: int = 0,
+    ) -> None:
+        self.tool: Utensil = get_tool(tool)
+        if glyphs is None:
+            glyphs = synthetic_glyphs(n_synthetic, seed=synthetic_seed)
+        self.glyphs = [g if isinstance(g, Glyph) else Glyph.from_strokes(g, step_px, extend) for g in glyphs]
+        self.glyphs = [g for g in self.glyphs if g.points]
+        if not self.glyphs:
+            raise ValueError("no glyph with strokes to train on")
+        self.max_offset = max_offset
+        self.dense_iou = dense_iou
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (action_dim(self.tool),), np.float32)
+        self.poses: np.ndarray = np.zeros((0, 4))
+
+    # ------------------------------------------------------------------ episode set-up
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        gi = options.get("glyph")
+        gi = int(self.np_random.integers(len(self.glyphs))) if gi is None else int(gi)
+        g = self.glyphs[gi]
+        k = options.get("stroke")
+        k = int(self.np_random.integers(len(g.points))) if k is None else int(k)
+        self._start(g, k)
+        return self._obs(), {"glyph": gi, "stroke": k}
+
+    def _start(self, g: Glyph, k: int) -> None:
+        self.g, self.k = g, k
+        w = g.canvas_w
+        self.P = g.points[k]
+        self.V, self.RHO = directions(self.P)
+        self.cap = r_cap_px(self.tool, w)
+        self.off_px = self.max_offset * w
+        # The window holds every footprint this stroke can stamp.
+        reach = self.off_px + self._reach_px(w) + 2
+        h_img, w_img = g.mask.shape
+        x0 = max(int(self.P[:, 0].min() - reach), 0)
+        y0 = max(int(self.P[:, 1].min() - reach), 0)
+        x1 = min(int(self.P[:, 0].max() + reach) + 1, w_img)
+        y1 = min(int(self.P[:, 1].max() + reach) + 1, h_img)
+        self.x0, self.y0 = x0, y0
+        self.G = g.mask[y0:y1, x0:x1]
+        self.T = g.territory[y0:y1, x0:x1] == k
+        self.n_target = max(int(self.T.sum()), 1)
+        self.ink = np.zeros(self.G.shape, bool)
+        self.n_hit = 0  # |I' ∩ T|
+        self.n_out = 0  # |I' \ G|
+        self.i = 0
+        self.prev_poly: np.ndarray | None = None
+        self.prev_act = np.zeros(self.action_space.shape, np.float32)
+        self.r = min(_bilinear(g.dist, *self.P[0]), self.cap)
+        self.theta = float(self.tool.initial_theta(math.degrees(math.atan2(self.V[0, 1], self.V[0, 0]))))
+        self.poses = np.zeros((len(self.P), 4))
+
+    def _reach_px(self, w: float) -> float:
+        if isinstance(self.tool, Marker):
+            return self.tool.length * w / 2 + 1
+        if isinstance(self.tool, Fude):
+            return self.tool.aspect * self.cap + 1
+        return self.tool.tip_length_px(self.cap, w) + 1
+
+    def _length_ratio(self, r: float) -> float:
+        w = self.g.canvas_w
+        if isinstance(self.tool, Marker):
+            return 1.0
+        if isinstance(self.tool, Fude):
+            return max(r, 0.5) / self.cap
+        return self.tool.tip_length_px(max(r, 0.5), w) / self.tool.tip_length_px(self.cap, w)
+
+    def _obs(self) -> np.ndarray:
+        n = len(self.P)
+        j = min(self.i, n - 1)
+        v = self.V[j]
+        rel = wrap_deg(self.theta - math.degrees(math.atan2(v[1], v[0]))) / 180.0
+        d = self.prev_act
+        return np.clip(
+            np.array(
+                [j / max(n - 1, 1), self.r / self.cap, self._length_ratio(self.r), rel, self.RHO[j], d[0], d[1], v[0], v[1]],
+                np.float32,
+            ),
+            -1.0,
+            1.0,
+        )
+
+    # ------------------------------------------------------------------ one step
+
+    def place(self, action: np.ndarray) -> np.ndarray:
+        """The pose (x, y, r, θ) the action gives at the current point (no stamping)."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        p, v = self.P[self.i], self.V[self.i]
+        nrm = np.array([-v[1], v[0]])
+        pos = p + self.off_px * (a[0] * v + a[1] * nrm)
+        r = min(_bilinear(self.g.dist, pos[0], pos[1]), self.cap)
+        if self.i == 0:
+            motion = math.degrees(math.atan2(v[1], v[0]))
+        else:
+            m = pos - self.poses[self.i - 1, :2]
+            motion = math.degrees(math.atan2(m[1], m[0])) if np.hypot(*m) > 0.1 else math.degrees(math.atan2(v[1], v[0]))
+        turn = float(a[2]) if self.tool.controls_theta else 0.0
+        if self.i == 0 and not self.tool.controls_theta:
+            theta = self.theta
+        else:
+            theta = self.tool.next_theta(self.theta, motion, turn)
+        size = self.tool.fixed_r_px(self.g.canvas_w) if isinstance(self.tool, Marker) else max(r, 0.5)
+        return np.array([pos[0], pos[1], size, theta, r])
+
+    def step(self, action):
+        x, y, size, theta, r = self.place(action)
+        poly = self.tool.polygon(x, y, size, theta, self.g.canvas_w) - [self.x0, self.y0]
+        foot = self._fill(poly)
+        hull = foot if self.prev_poly is None else self._fill(cv2.convexHull(np.vstack([self.prev_poly, poly]).astype(np.float32))[:, 0])
+        n = len(self.P)
+        h = self.i / max(n - 1, 1)
+        reward = 0.0
+        # Adaptive shape reward (eq. 1), divided by T as in eq. 3.
+        if 0.2 <= h <= 0.8:
+            if self.i > 0:
+                q, q0 = max(r, 0.5) / self.cap, max(self.r, 0.5) / self.cap
+                reward -= math.sqrt(1 / q) * abs(1 / q - 1 / q0) / n
+        else:
+            sl, m = foot
+            if m is not None:
+                o_tool = int(m.sum())
+                o_in = int((m & self.G[sl]).sum())
+                reward += (2 * o_in - o_tool) / max(o_tool, 1) / n
+        iou_before = self.iou
+        sl, m = hull
+        if m is not None:
+            new = m & ~self.ink[sl]
+            self.ink[sl] |= m
+            self.n_hit += int((new & self.T[sl]).sum())
+            self.n_out += int((new & ~self.G[sl]).sum())
+        self.poses[self.i] = (x, y, size, theta)
+        self.prev_poly, self.r, self.theta = poly, r, theta
+        self.prev_act = np.clip(np.asarray(action, np.float32), -1, 1)
+        self.i += 1
+        terminated = self.i >= n
+        if self.dense_iou:
+            reward += IOU_SCALE * (self.iou - iou_before)
+        elif terminated:
+            reward += IOU_SCALE * self.iou
+        info = {"iou": self.iou} if terminated else {}
+        return self._obs(), float(reward), terminated, False, info
+
+    @property
+    def iou(self) -> float:
+        """IoU of this stroke's ink and its territory (ink on other strokes' ink is neutral)."""
+        return self.n_hit / (self.n_target + self.n_out)
+
+    def _fill(self, poly: np.ndarray) -> tuple[tuple[slice, slice] | None, np.ndarray | None]:
+        """Rasterise a convex polygon (window px) into a mask over its own bounding box."""
+        hh, ww = self.G.shape
+        lo = np.floor(poly.min(0)).astype(int)
+        hi = np.ceil(poly.max(0)).astype(int) + 1
+        bx0, by0 = max(lo[0], 0), max(lo[1], 0)
+        bx1, by1 = min(hi[0], ww), min(hi[1], hh)
+        if bx1 <= bx0 or by1 <= by0:
+            return None, None
+        buf = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
+        pts = np.round((poly - [bx0, by0]) * _ONE).astype(np.int32)
+        cv2.fillConvexPoly(buf, pts, 1, cv2.LINE_8, _SHIFT)
+        return (slice(by0, by1), slice(bx0, bx1)), buf.astype(bool)
+
+
+def synthetic_glyphs(n: int, seed: int = 0, size: int = 256) -> list[Strokes]:
+    """Random glyphs with imperfect coarse strokes, for tests and development.
+
+    The glyph is 1–4 random Bézier strokes rendered with their widths; the coarse strokes are
+    the same centrelines jittered, shortened at both ends by about half a width (as a skeleton
+    is) and occasionally broken in two (a false break).
+    """
+    from calli.formats import Canvas, Provenance, Segment, Stroke, encode_glyph
+    from calli.render import ink
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        true, coarse = [], []
+        for _ in range(int(rng.integers(1, 5))):
+            p0 = rng.uniform(0.2, 0.8, 2) * size
+            p2 = np.clip(p0 + rng.normal(0, 0.3, 2) * size, 0.1 * size, 0.9 * size)
+            p1 = (p0 + p2) / 2 + rng.normal(0, 0.08, 2) * size
+            w0, w1 = rng.uniform(0.03, 0.09, 2) * size
+            true.append(Stroke((Segment(tuple(p0), tuple(p1), tuple(p2), w0, w1),)))
+            xy = resample_polyline(sample_stroke(true[-1], 1.0), 1.0)
+            cut = max(1, int(min(w0, w1) / 2))
+            xy = xy[cut:-cut] if len(xy) > 2 * cut + 4 else xy
+            xy[:, :2] += rng.normal(0, 1.5, 2)
+            xy[:, 2] *= rng.uniform(0.7, 1.3)
+            parts = [xy]
+            if len(xy) > 40 and rng.random() < 0.25:
+                c = int(rng.integers(15, len(xy) - 15))
+                parts = [xy[: c - 3], xy[c + 3 :]]
+            from calli.geometry import polyline_to_stroke
+
+            coarse += [polyline_to_stroke(q[:, :2], q[:, 2], tol_px=1.0) for q in parts]
+        canvas = Canvas(size, size)
+        mask = ink(Strokes(canvas, tuple(true))) > 0.5
+        out.append(Strokes(canvas, tuple(coarse), encode_glyph(mask), Provenance("synthetic")))
+    return out
+
+
+gym.register(id=ENV_ID, entry_point="calli.refine.env:CalliEnv")

@@ -1,0 +1,106 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from calli import geometry as G
+from calli.formats import Segment, Stroke
+from calli.utensils import Brush, Fude, Marker, get_tool, poses_along, wrap_deg
+
+
+def test_bezier_ends_and_midpoint():
+    p0, p1, p2 = (0, 0), (10, 20), (20, 0)
+    pts = G.bezier_points(p0, p1, p2, np.array([0.0, 0.5, 1.0]))
+    assert pts.tolist() == [[0, 0], [10, 10], [20, 0]]
+
+
+def test_arc_length_of_straight_segment():
+    assert G.arc_length((0, 0), (5, 0), (10, 0)) == pytest.approx(10.0)
+
+
+def test_fit_quadratic_recovers_a_quadratic():
+    t = np.linspace(0, 1, 40)
+    pts = G.bezier_points((0, 0), (30, 50), (60, 5), t)
+    # chord-length parameters differ from t, so the fit is close but not exact
+    p0, p1, p2, err = G.fit_quadratic(pts)
+    assert np.allclose(p0, (0, 0)) and np.allclose(p2, (60, 5))
+    assert err < 2.0 and np.linalg.norm(p1 - (30, 50)) < 5
+
+
+def test_polyline_to_stroke_splits_corners():
+    pts = np.array([[0, 0], [50, 0], [50, 50]], float)
+    dense = G.resample_polyline(pts, 1.0)
+    stroke = G.polyline_to_stroke(dense, np.full(len(dense), 4.0), tol_px=0.5)
+    assert len(stroke.segments) >= 2
+    assert stroke.segments[0].p0 == (0.0, 0.0) and stroke.segments[-1].p2 == (50.0, 50.0)
+    for a, b in zip(stroke.segments, stroke.segments[1:], strict=False):
+        assert a.p2 == b.p0  # consecutive, drawn without lifting
+
+
+def test_sample_stroke_spacing_and_widths():
+    stroke = Stroke((Segment((0, 0), (5, 0), (10, 0), 2.0, 6.0),))
+    xyw = G.sample_stroke(stroke, 1.0)
+    assert np.allclose(np.diff(xyw[:, 0]), 1.0)
+    assert xyw[0, 2] == 2.0 and xyw[-1, 2] == 6.0
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-720, 720), st.floats(-720, 720))
+def test_wrap_deg(a, b):
+    w = wrap_deg(a)
+    assert -180 < w <= 180
+    assert math.isclose(math.cos(math.radians(w)), math.cos(math.radians(a)), abs_tol=1e-9)
+
+
+def _area(poly):
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
+
+
+def test_brush_footprint_is_disc_plus_tip():
+    b = Brush()
+    r, w = 10.0, 256.0
+    poly = b.polygon(100, 100, r, 0.0, w)
+    tip = poly[np.argmax(poly[:, 0])]
+    assert tip == pytest.approx([100 + b.tip_length_px(r, w), 100])
+    assert (
+        _area(poly) > math.pi * r * r * 0.97
+    )  # the disc is really there (the authors' bug: < 1 px)
+    assert np.hypot(*(poly[:-1] - 100).T) == pytest.approx(np.full(len(poly) - 1, r))
+
+
+def test_brush_tip_trails_the_motion():
+    b = Brush()
+    theta = b.initial_theta(0.0)  # moving right → tip points left
+    assert theta == pytest.approx(180.0)
+    for _ in range(30):
+        theta = b.next_theta(theta, 90.0)  # now moving down
+    assert wrap_deg(theta - (-90.0)) == pytest.approx(0.0, abs=1e-3)
+
+
+def test_fude_is_an_ellipse():
+    poly = Fude().polygon(0, 0, 5, 90.0, 256)
+    assert poly[:, 1].max() == pytest.approx(6.0, abs=0.05)  # semi-major 1.2 r along theta
+    assert poly[:, 0].max() == pytest.approx(5.0, abs=0.05)
+
+
+def test_marker_is_fixed_rectangle():
+    m = Marker()
+    poly = m.polygon(0, 0, 99, 0.0, 1000)
+    assert _area(poly) == pytest.approx(85.8 * 19.8)
+    assert m.r_for_width(40, 1000) == pytest.approx(9.9)
+
+
+def test_get_tool():
+    assert get_tool("fude", {"aspect": 1.5, "bogus": 3}).aspect == 1.5
+    with pytest.raises(ValueError, match="unknown tool"):
+        get_tool("quill")
+
+
+def test_poses_along_caps_radius():
+    xyw = np.column_stack([np.arange(10.0), np.zeros(10), np.full(10, 100.0)])
+    poses = poses_along(Brush(), xyw, 256)
+    assert poses.shape == (10, 4)
+    assert (poses[:, 2] <= Brush().r_max * 256 + 1e-9).all()
