@@ -149,7 +149,7 @@ def render(
     output: Out = "-",
     fmt: Annotated[
         str | None,
-        typer.Option("--format", "-f", help="png or svg (default: from the output name)."),
+        typer.Option("--format", "-f", help="png, svg or gcode (default: from the output name)."),
     ] = None,
     size: Annotated[
         int | None, typer.Option("--size", min=8, max=8192, help="PNG width in px.")
@@ -162,26 +162,50 @@ def render(
     ] = False,
     width: Annotated[
         str | None,
-        typer.Option("--width", help="SVG width, e.g. 80mm (default: 1 px = 1 CSS px)."),
+        typer.Option("--width", help="SVG/G-code width, e.g. 80mm (default: 1 px = 1 CSS px)."),
     ] = None,
     rerun: Rerun = None,
+    gcode: Annotated[
+        bool, typer.Option("--gcode", help="Write G-code for a GRBL plotter.")
+    ] = False,
+    pen: Annotated[
+        str, typer.Option("--pen", help="G-code: pen on the 'z' axis or 'servo'.")
+    ] = "z",
+    z_up: Annotated[float, typer.Option("--z-up", help="G-code: pen-up Z, mm.")] = 5.0,
+    z_down: Annotated[float, typer.Option("--z-down", help="G-code: pen-down Z, mm.")] = 0.0,
+    feed: Annotated[float, typer.Option("--feed", min=1, help="G-code: feed, mm/min.")] = 1500.0,
 ) -> None:
-    """Draw a strokes or trajectory file as PNG or SVG.
+    """Draw a strokes or trajectory file as PNG, SVG or plotter G-code.
 
     [dim]calli render strokes.json -o out.png --order[/dim]
+    [dim]calli render strokes.json -o out.svg --width 80mm[/dim]
+    [dim]calli render art.svg --gcode --pen servo --width 80mm -o art.gcode[/dim]
     """
     with handled():
         from calli import formats
         from calli import render as r
         from calli.io import write_atomic
 
-        kind = _output_kind(output, fmt, "png")
-        if kind not in ("png", "svg"):
-            raise fail(f"{output}: cannot write .{kind}; choose png or svg (use --format)")
+        kind = "gcode" if gcode else _output_kind(output, fmt, "png")
+        kind = "gcode" if kind in ("nc", "gc", "ngc") else kind
+        if kind not in ("png", "svg", "gcode"):
+            raise fail(f"{output}: cannot write .{kind}; choose png, svg or gcode (use --format)")
+        width_mm = parse_length_mm(width) if width else None
+        if kind == "gcode":
+            from calli.gcode import GcodeSettings, to_gcode
+            from calli.plan import load_drawing
+
+            drawing = load_drawing(source, size_mm=width_mm)
+            settings = GcodeSettings(pen=pen, z_up_mm=z_up, z_down_mm=z_down, draw_mm_min=feed)
+            write_atomic(output, to_gcode(drawing, settings), inputs=(source,))
+            if output != "-":
+                log(
+                    f"wrote {output} ({len(drawing.strokes)} strokes, {drawing.length_mm():.0f} mm)"
+                )
+            return
         if kind == "png" and output == "-" and sys.stdout.isatty():
             raise fail("refusing to write a PNG to the terminal; give -o FILE.png")
         obj = formats.load_as(source, formats.Strokes, formats.Trajectory)
-        width_mm = parse_length_mm(width) if width else None
         data = (
             r.svg(obj, width_mm, order=order) if kind == "svg" else r.png(obj, size, order, overlay)
         )
@@ -227,6 +251,32 @@ def _describe(obj) -> str:
     if isinstance(obj, formats.Trajectory):
         return f"{obj.tool.name}, {n} strokes, {sum(len(p) for p in obj.strokes)} poses, {canvas}"
     return f"{n} strokes, {sum(len(s.segments) for s in obj.strokes)} segments, {canvas}"
+
+
+@app.command()
+def example(
+    name: Annotated[str, typer.Argument(help="Which bundled glyph (see --list).")] = "yong",
+    output: Out = "-",
+    list_: Annotated[bool, typer.Option("--list", help="List the bundled glyphs.")] = False,
+) -> None:
+    """Write a bundled glyph image (a PNG), for trying calli without data of your own.
+
+    [dim]calli example | calli decompose - | calli render - -o yong.png[/dim]
+    """
+    with handled():
+        from calli.errors import InputError
+        from calli.io import write_atomic
+        from calli.resources import data_dir
+
+        found = {p.stem: p for p in sorted((data_dir() / "examples").glob("*.png"))}
+        if list_:
+            typer.echo("\n".join(found))
+            return
+        if name not in found:
+            raise InputError(f"no bundled glyph {name!r}; choose one of {', '.join(found)}")
+        if output == "-" and sys.stdout.isatty():
+            raise fail("refusing to write a PNG to the terminal; pipe it or give -o FILE.png")
+        write_atomic(output, found[name].read_bytes())
 
 
 def main() -> None:
