@@ -82,9 +82,9 @@ def _svg_strokes(path: Path, step_px: float) -> list[tuple[np.ndarray, np.ndarra
     for el in svg.elements():
         if not isinstance(el, Shape) or el.values.get("visibility") == "hidden":
             continue
-        if el.stroke is None or el.stroke.value is None:  # unstroked (filled) shapes are not lines
-            if el.fill is None or el.fill.value is None:
-                continue
+        no_stroke = el.stroke is None or el.stroke.value is None
+        if no_stroke and (el.fill is None or el.fill.value is None):
+            continue  # invisible: neither stroked nor filled
         width = float(el.stroke_width or 1.0)
         for sub in SPath(el).as_subpaths():
             sub = SPath(sub)

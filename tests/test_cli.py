@@ -108,7 +108,7 @@ def test_input_is_never_overwritten(tmp_path, strokes_example):
 
 def test_unknown_output_type(tmp_path, strokes_example):
     res = run(["render", str(strokes_example), "-o", str(tmp_path / "x.gif")])
-    assert res.exit_code == 1 and "choose png or svg" in res.stderr
+    assert res.exit_code == 1 and "choose png, svg or gcode" in res.stderr
 
 
 def test_usage_error_exit_code_2(strokes_example):

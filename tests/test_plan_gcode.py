@@ -81,7 +81,7 @@ def _moves(gcode):
         elif line.startswith("G0 Z") or line.startswith("M3 S0"):
             down = False
         if line.startswith("G1 X") or (line.startswith("G0 X") and "Y" in line):
-            parts = dict((w[0], float(w[1:])) for w in line.split()[1:] if w[0] in "XY")
+            parts = {w[0]: float(w[1:]) for w in line.split()[1:] if w[0] in "XY"}
             pts.append((down, parts["X"], parts["Y"]))
     return pts
 

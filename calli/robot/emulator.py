@@ -19,7 +19,6 @@ import select
 import struct
 import threading
 import time
-import tty
 from collections import deque
 from dataclasses import astuple, dataclass, field
 from pathlib import Path
@@ -258,7 +257,7 @@ class DobotEmulator:
         self.disconnected = False
         self.last_alarm_reason = ""
         self._thread: threading.Thread | None = None
-        self._fds: list[int] = []
+        self._fds: dict[str, int] = {}
 
     # ---- state, for tests and previews -------------------------------------------------
 
@@ -547,10 +546,12 @@ class DobotEmulator:
         """Serve the protocol on a new pseudo-terminal; returns the path a client opens."""
         if self._thread is not None:
             raise RuntimeError("emulator already started")
+        import tty  # POSIX only, like os.openpty
+
         master, slave = os.openpty()
         tty.setraw(slave)  # no echo, no line editing, whatever opens it
         wake_r, wake_w = os.pipe()
-        self._fds = [master, slave, wake_r, wake_w]
+        self._fds = {"master": master, "slave": slave, "wake_r": wake_r, "wake_w": wake_w}
         self._thread = threading.Thread(target=self._serve, name="dobot-emulator", daemon=True)
         self._thread.start()
         return os.ttyname(slave)
@@ -561,12 +562,16 @@ class DobotEmulator:
         if thread is None:
             return
         with contextlib.suppress(OSError):
-            os.write(self._fds[3], b"x")
+            os.write(self._fds["wake_w"], b"x")
         thread.join(timeout=2.0)
-        for fd in self._fds:
+        for name in list(self._fds):
+            self._close(name)
+
+    def _close(self, name: str) -> None:
+        fd = self._fds.pop(name, None)
+        if fd is not None:
             with contextlib.suppress(OSError):
                 os.close(fd)
-        self._fds = []
 
     def __enter__(self) -> str:
         return self.start()
@@ -575,13 +580,19 @@ class DobotEmulator:
         self.stop()
 
     def _serve(self) -> None:
-        master, slave, wake_r, _ = self._fds
+        master, wake_r = self._fds["master"], self._fds["wake_r"]
         while True:
             ready, _, _ = select.select([master, wake_r], [], [], 0.5)
             if wake_r in ready:
                 return
             if master not in ready:
                 continue
+            if self.disconnected:
+                # The request after the last answered one: vanish like a pulled cable, so the
+                # client's read fails. Closing both ends any earlier could lose the last reply.
+                self._close("master")
+                self._close("slave")
+                return
             try:
                 data = os.read(master, 4096)
             except OSError:
@@ -593,12 +604,6 @@ class DobotEmulator:
                 for chunk in chunks:
                     os.write(master, chunk)
             except OSError:
-                return
-            if self.disconnected:
-                # Closing both ends makes the client's next read or write fail like a pulled cable.
-                for fd in (master, slave):
-                    os.close(fd)
-                self._fds = [fd for fd in self._fds if fd not in (master, slave)]
                 return
 
     # ---- preview -------------------------------------------------------------------------
@@ -620,7 +625,8 @@ class DobotEmulator:
 
         strokes = self.touches
         if bounds_mm is None:
-            pts = [p for s in strokes for p in s] or [self._pose[:3]]
+            here = self.pose
+            pts = [p for s in strokes for p in s] or [(here.x_mm, here.y_mm, here.z_mm)]
             xs, ys = [p[0] for p in pts], [p[1] for p in pts]
             bounds_mm = (min(xs) - margin_mm, min(ys) - margin_mm)
             bounds_mm += (max(xs) + margin_mm, max(ys) + margin_mm)
