@@ -144,6 +144,166 @@ Rerun = Annotated[
 
 
 @app.command()
+def decompose(
+    inputs: Annotated[
+        list[str] | None,
+        typer.Argument(help="Image files or folders (recursive), or - for image bytes on stdin."),
+    ] = None,
+    output: Annotated[
+        str,
+        typer.Option("--output", "-o", help="Output file, - for stdout, or a folder for a batch."),
+    ] = "-",
+    method: Annotated[
+        str, typer.Option("--method", "-m", help="model (learned) or skeleton (classical).")
+    ] = "default",
+    weights: Annotated[
+        str | None,
+        typer.Option("--weights", help="Model weights (.safetensors); default: shipped."),
+    ] = None,
+    font: Annotated[
+        Path | None,
+        typer.Option("--font", help="Render glyphs from a font file or a folder of fonts."),
+    ] = None,
+    text: Annotated[str | None, typer.Option("--text", help="With --font: the characters.")] = None,
+    charset: Annotated[
+        str | None, typer.Option("--charset", help="With --font: gb2312, or all the font covers.")
+    ] = None,
+    size: Annotated[
+        int, typer.Option("--size", min=32, max=2048, help="Font glyph size, px.")
+    ] = 256,
+    workers: Annotated[
+        int, typer.Option("--workers", "-j", min=1, help="Processes for a batch.")
+    ] = 1,
+    resume: Annotated[
+        bool, typer.Option("--resume/--no-resume", help="Batch: skip outputs already finished.")
+    ] = True,
+    rerun: Rerun = None,
+) -> None:
+    """Recover ordered strokes from glyph images: writes calli.strokes v1.
+
+    [dim]calli decompose glyph.png > strokes.json[/dim]
+    [dim]calli decompose scans/ -o strokes/ --workers 2[/dim]
+    [dim]calli decompose --font gkai00mp.ttf --text 永字八法 -o yong/[/dim]
+    """
+    with handled():
+        from calli import batch, fonts, formats
+        from calli.errors import InputError
+        from calli.pipeline import DEFAULT_METHOD, decomposer
+
+        method = DEFAULT_METHOD if method == "default" else method
+        if font is None and (text or charset):
+            raise InputError("--text and --charset go with --font")
+        if font is not None and inputs:
+            raise InputError("give images or --font, not both")
+        if font is not None and bool(text) == bool(charset):
+            raise InputError("with --font, give either --text or --charset")
+        inputs = inputs or (["-"] if font is None else [])
+        out = Path(output)
+        single_font = font is not None and font.is_file() and text and len(text) == 1
+        single_image = (
+            font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
+        )
+        if (single_font or single_image) and not (output != "-" and out.is_dir()):
+            run = decomposer(method, weights)
+            if single_font:
+                job = batch.Job(f"{font.name}:{text}", out, font=font, char=text)
+                grey, source = batch.load_job_image(job, size), job.name
+            else:
+                from calli.io import read_image
+
+                grey, source = read_image(inputs[0]), inputs[0]
+            strokes = run(grey, source=source)
+            if rerun:
+                _record_decompose(strokes, grey, rerun)
+            write_atomic_json(output, formats.dumps(strokes), inputs)
+            if output != "-":
+                log(f"wrote {output} ({len(strokes.strokes)} strokes)")
+            return
+        if output == "-":
+            raise InputError("a batch needs an output folder: -o DIR")
+        if "-" in inputs:
+            raise InputError("stdin (-) takes a single image, not a batch")
+        if font is not None:
+            files = fonts.font_files(font)
+            chars_for = (
+                (lambda f: list(dict.fromkeys(text)))
+                if text
+                else (lambda f: fonts.charset(charset, f))
+            )
+            jobs = batch.font_jobs(files, chars_for, out)
+        else:
+            jobs = batch.image_jobs([Path(i) for i in inputs], out)
+        if not jobs:
+            raise InputError("nothing to decompose: no image files found")
+        out.mkdir(parents=True, exist_ok=True)
+        report = _run_with_progress(jobs, method, weights, workers, resume)
+        log(
+            f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
+            f"{len(report.failed)} failed → {out}"
+        )
+        if report.failed:
+            for name, why in report.failed:
+                sys.stderr.write(f"  failed: {name}: {why}\n")
+            raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
+
+
+def write_atomic_json(output: str, text: str, inputs) -> None:
+    from calli.io import write_atomic
+
+    write_atomic(output, text, inputs=tuple(inputs))
+
+
+def _run_with_progress(jobs, method, weights, workers, resume):
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from calli.batch import run_batch
+
+    with Progress(
+        TextColumn("decompose"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.description}"),
+        console=_console(),
+        transient=True,
+        disable=state.quiet,
+    ) as bar:
+        task = bar.add_task("", total=len(jobs))
+        return run_batch(
+            jobs,
+            method,
+            weights,
+            workers=workers,
+            resume=resume,
+            progress=lambda name: bar.update(task, advance=1, description=name[-40:]),
+        )
+
+
+def _record_decompose(strokes, grey, path: Path) -> None:
+    """The input glyph, then the canvas after each stroke on the ``stroke`` timeline."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from calli import render as r
+    from calli.record import Recorder
+
+    with Recorder(path, "decompose") as rec:
+        rec.image("input", (np.asarray(grey) * 255).astype(np.uint8))
+        for i in range(len(strokes.strokes)):
+            rec.set_step("stroke", i + 1)
+            rec.image(
+                "canvas", r.picture(replace(strokes, strokes=strokes.strokes[: i + 1]), order=True)
+            )
+
+
+@app.command()
 def render(
     source: In = "-",
     output: Out = "-",

@@ -1,0 +1,116 @@
+"""Glyph images from font files, for batch conversion of whole fonts or folders of fonts.
+
+Each character is drawn on a square canvas of ``size`` px with the font's em box mapped onto it:
+the baseline sits at ascent / (ascent + descent) of the height, so every glyph of a font shares
+one coordinate frame (for the AR PL fonts this is exactly the hanzi-writer-data grid).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from calli.errors import InputError
+
+FONT_SUFFIXES = {".ttf", ".otf", ".ttc", ".otc", ".woff", ".woff2"}
+
+
+def gb2312_hanzi() -> list[str]:
+    """The 6,763 hanzi of GB2312 (rows 16–87), in code order."""
+    out = []
+    for row in range(16, 88):
+        for col in range(1, 95):
+            try:
+                out.append(bytes([0xA0 + row, 0xA0 + col]).decode("gb2312"))
+            except UnicodeDecodeError:
+                continue
+    return out
+
+
+def font_files(path: str | Path) -> list[Path]:
+    """A font file, or every font file below a folder (recursively, sorted)."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such font file or folder")
+    if p.is_dir():
+        found = sorted(f for f in p.rglob("*") if f.suffix.lower() in FONT_SUFFIXES)
+        if not found:
+            raise InputError(f"{p}: no font files (.ttf, .otf, .ttc, .woff) in this folder")
+        return found
+    if p.suffix.lower() not in FONT_SUFFIXES:
+        raise InputError(f"{p}: not a font file (expected .ttf, .otf, .ttc or .woff)")
+    return [p]
+
+
+def covered_chars(font_path: Path) -> set[str]:
+    """Characters the font maps to a glyph with a non-empty outline."""
+    from fontTools.ttLib import TTCollection, TTFont
+
+    try:
+        font = (
+            TTCollection(str(font_path)).fonts[0]
+            if font_path.suffix.lower() in (".ttc", ".otc")
+            else TTFont(str(font_path), lazy=True)
+        )
+    except Exception:
+        raise InputError(f"{font_path}: not a readable font") from None
+    cmap = font.getBestCmap() or {}
+    glyphset = font.getGlyphSet()
+    out = set()
+    for code, name in cmap.items():
+        if code < 0x21 or name not in glyphset:
+            continue
+        if "glyf" in font:
+            g = font["glyf"][name]
+            if g.numberOfContours == 0:
+                continue
+        out.add(chr(code))
+    return out
+
+
+def charset(name: str, font_path: Path) -> list[str]:
+    """``gb2312`` (the GB2312 hanzi the font covers) or ``all`` (every covered character)."""
+    have = covered_chars(font_path)
+    if name.lower() == "gb2312":
+        return [c for c in gb2312_hanzi() if c in have]
+    if name.lower() == "all":
+        return sorted(have)
+    raise InputError(f"unknown charset {name!r}; choose gb2312 or all")
+
+
+def _load_font(font_path: Path, size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.truetype(str(font_path), size)
+    except OSError:
+        raise InputError(f"{font_path}: not a readable font") from None
+
+
+def render_glyph(font, char: str, size: int = 256) -> np.ndarray:
+    """One character as float grey [0, 1] (white paper, black ink), em box on the canvas."""
+    from PIL import Image, ImageDraw
+
+    ascent, descent = font.getmetrics()
+    baseline = size * ascent / max(ascent + descent, 1)
+    img = Image.new("L", (size, size), 255)
+    ImageDraw.Draw(img).text((0, baseline), char, font=font, fill=0, anchor="ls")
+    return np.asarray(img, dtype=np.float32) / 255.0
+
+
+def glyphs(font_path: Path, chars: list[str], size: int = 256) -> Iterator[tuple[str, np.ndarray]]:
+    """(char, image) for each character; characters the font lacks are reported as InputError."""
+    font = _load_font(font_path, size)
+    have = covered_chars(font_path)
+    for ch in chars:
+        if ch not in have:
+            yield ch, InputError(f"{font_path.name}: has no glyph for {ch!r} (U+{ord(ch):04X})")
+            continue
+        yield ch, render_glyph(font, ch, size)
+
+
+def glyph_name(char: str) -> str:
+    """A file-system-safe name for a character: U+6C38."""
+    return f"U+{ord(char):04X}"

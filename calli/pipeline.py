@@ -1,0 +1,64 @@
+"""The Python twin of the shell pipe: what ``calli decompose | calli refine | calli render`` does.
+
+from calli import pipeline
+strokes = pipeline.decompose("glyph.png")
+traj = pipeline.refine(strokes, "brush")
+png = pipeline.render(traj, size=512)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from calli.errors import InputError
+from calli.formats import Strokes, Trajectory
+
+METHODS = ("model", "skeleton")
+DEFAULT_METHOD = "skeleton"
+
+
+def decomposer(method: str = DEFAULT_METHOD, weights: str | None = None) -> Callable[..., Strokes]:
+    """A function grey image → Strokes for a method, with its model loaded once."""
+    if method == "skeleton":
+        if weights:
+            raise InputError("the skeleton method takes no weights")
+        from calli.decompose.skeleton import decompose as skeleton
+
+        return skeleton
+    if method == "model":
+        from calli.decompose import infer
+
+        model = infer.load_model(weights)
+
+        def run(grey: np.ndarray, *, source: str | None = None) -> Strokes:
+            return infer.decompose(grey, model=model, source=source)
+
+        return run
+    raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+def decompose(
+    image: np.ndarray | str | Path, method: str = DEFAULT_METHOD, weights: str | None = None
+) -> Strokes:
+    """Ordered strokes of a glyph image (a path, ``-`` for stdin, or float grey in [0, 1])."""
+    from calli.io import read_image
+
+    source = None if isinstance(image, np.ndarray) else str(image)
+    grey = image if isinstance(image, np.ndarray) else read_image(image)
+    return decomposer(method, weights)(grey, source=source)
+
+
+def refine(strokes: Strokes, tool: str = "brush", *, finetune_steps: int = 0, **kw) -> Trajectory:
+    """Adapt coarse strokes to a writing tool with its shipped policy."""
+    from calli.refine.infer import refine as _refine
+
+    return _refine(strokes, tool, finetune_steps=finetune_steps, **kw)
+
+
+def render(obj: Strokes | Trajectory, size: int | None = None, order: bool = False) -> bytes:
+    from calli.render import png
+
+    return png(obj, size, order)
