@@ -439,6 +439,121 @@ def example(
         write_atomic(output, found[name].read_bytes())
 
 
+bench_app = typer.Typer(
+    help="Measure decompose methods against ground truth (SNR, Chamfer, IoU, order).",
+    invoke_without_command=True,
+    no_args_is_help=False,
+)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.callback()
+def bench(
+    ctx: typer.Context,
+    method: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--method",
+            "-m",
+            help="gt, sorted-gt, skeleton, model, or model:WEIGHTS (repeatable).",
+        ),
+    ] = None,
+    set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",
+    limit: Annotated[
+        int | None, typer.Option("--limit", min=1, help="Only the first N glyphs.")
+    ] = None,
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Write the report JSON.")
+    ] = None,
+    sheet: Annotated[
+        Path | None, typer.Option("--sheet", help="Write a contact sheet PNG.")
+    ] = None,
+) -> None:
+    """Run decompose methods over a benchmark set and print the table.
+
+    [dim]calli bench --method gt --method skeleton --method model -o report.json[/dim]
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    with handled():
+        import json
+
+        from calli.bench import run as bench_run
+        from calli.io import write_atomic
+
+        methods = method or ["gt", "sorted-gt", "skeleton", "model"]
+        for m in methods:
+            if m == "model" or m.startswith("model:"):
+                bench_run.register(m, _bench_model(m.partition(":")[2] or None))
+        for p in (output, sheet):
+            if p is not None and not p.parent.is_dir():
+                raise fail(f"{p}: the folder {p.parent} does not exist")
+        report = _bench_with_progress(bench_run, methods, set_name, limit)
+        headers, rows = bench_run.table_rows(report)
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(title=f"{set_name}: {report.n_glyphs} glyphs", title_justify="left")
+        for i, h in enumerate(headers):
+            table.add_column(h, justify="left" if i == 0 else "right")
+        for r in rows:
+            table.add_row(*r)
+        Console(highlight=False, width=None if sys.stdout.isatty() else 132).print(table)
+        if output:
+            write_atomic(output, json.dumps(bench_run.report_json(report), indent=1) + "\n")
+            log(f"wrote {output}")
+        if sheet:
+            bench_run.contact_sheet(report, sheet)
+            log(f"wrote {sheet}")
+
+
+def _bench_model(weights: str | None):
+    from calli.pipeline import decomposer
+
+    run = decomposer("model", weights)
+    return lambda image, glyph: run(image, source=glyph.char)
+
+
+def _bench_with_progress(bench_run, methods, set_name, limit):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=_console(),
+        transient=True,
+        disable=state.quiet,
+    ) as bar:
+        tasks: dict[str, int] = {}
+
+        def progress(name: str, i: int, n: int) -> None:
+            if name not in tasks:
+                tasks[name] = bar.add_task(name, total=n)
+            bar.update(tasks[name], completed=i)
+
+        return bench_run.run_bench(methods, set_name, limit, progress)
+
+
+@bench_app.command("build")
+def bench_build(
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Where to build (default: the package data).")
+    ] = None,
+    check: Annotated[
+        bool, typer.Option("--check", help="Rebuild in a temporary folder and compare checksums.")
+    ] = False,
+) -> None:
+    """Rebuild the benchmark set and training manifests from Debian's font and hanzi-writer-data."""
+    with handled():
+        from calli.bench import build as b
+
+        args = (["--out", str(out)] if out else []) + (["--check"] if check else [])
+        code = b.main(args)
+        if code:
+            raise typer.Exit(code)
+
+
 def main() -> None:
     app(prog_name="calli")
 
