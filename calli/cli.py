@@ -303,6 +303,62 @@ def _record_decompose(strokes, grey, path: Path) -> None:
             )
 
 
+TOOL_NAMES = ("brush", "fude", "marker")
+
+
+def _check_tool(tool: str) -> str:
+    if tool not in TOOL_NAMES:
+        raise typer.BadParameter(f"{tool!r} is not a tool; choose brush, fude or marker")
+    return tool
+
+
+Tool = Annotated[
+    str, typer.Option("--tool", "-t", callback=_check_tool, help="brush, fude or marker.")
+]
+
+
+@app.command()
+def refine(
+    source: In = "-",
+    tool: Tool = "brush",
+    output: Out = "-",
+    weights: Annotated[
+        str | None, typer.Option("--weights", help="Policy weights; default: the shipped one.")
+    ] = None,
+    finetune: Annotated[
+        int, typer.Option("--finetune", min=0, help="Continue SAC on this glyph for N steps.")
+    ] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
+    rerun: Rerun = None,
+) -> None:
+    """Adapt coarse strokes to a writing tool: writes calli.trajectory v1.
+
+    [dim]calli decompose g.png | calli refine - --tool brush | calli render - -o out.png[/dim]
+    """
+    with handled():
+        from calli import formats
+        from calli.io import write_atomic
+        from calli.record import Recorder
+        from calli.refine.infer import load_policy
+        from calli.refine.infer import refine as run
+
+        strokes = formats.load_as(source, formats.Strokes)
+        policy = load_policy(tool, weights)
+        with Recorder(rerun, "refine") as rec, _progress_bar("finetune", finetune) as step:
+            traj = run(
+                strokes,
+                tool,
+                policy=policy,
+                finetune_steps=finetune,
+                progress=step,
+                recorder=rec if rec.enabled else None,
+                seed=seed,
+            )
+        write_atomic(output, formats.dumps(traj), inputs=(source,))
+        if output != "-":
+            log(f"wrote {output} ({tool}, {len(traj.strokes)} strokes)")
+
+
 @app.command()
 def render(
     source: In = "-",
@@ -437,6 +493,131 @@ def example(
         if output == "-" and sys.stdout.isatty():
             raise fail("refusing to write a PNG to the terminal; pipe it or give -o FILE.png")
         write_atomic(output, found[name].read_bytes())
+
+
+@contextmanager
+def _progress_bar(label: str, total: int):
+    """A rich bar on stderr; yields ``step(done, total, scores)``. Silent when total is 0."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    with Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.description}"),
+        console=_console(),
+        transient=True,
+        disable=state.quiet or total <= 0,
+    ) as bar:
+        task = bar.add_task("", total=max(total, 1))
+
+        def step(done: int, total_: int, scores: dict | None = None) -> None:
+            desc = " ".join(f"{k} {v:.3g}" for k, v in (scores or {}).items() if _is_num(v))
+            bar.update(task, completed=done, total=total_, description=desc[:60])
+
+        yield step
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+train_app = typer.Typer(help="Train the shipped models (long jobs: checkpoints and resume).")
+app.add_typer(train_app, name="train")
+
+
+@train_app.command("decompose")
+def train_decompose(
+    phase: Annotated[
+        int, typer.Option("--phase", min=1, max=2, help="1: line drawings, 2: glyphs.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Run folder (checkpoints, logs).")] = Path(
+        "runs/decompose"
+    ),
+    config: Annotated[
+        Path | None, typer.Option("--config", help="TrainConfig JSON (default: the recipe).")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    init_from: Annotated[
+        Path | None, typer.Option("--init-from", help="Start from these weights (phase 2).")
+    ] = None,
+    resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
+    minutes: Annotated[
+        float | None, typer.Option("--minutes", min=0.05, help="Stop after this wall time.")
+    ] = None,
+    iterations: Annotated[
+        int | None, typer.Option("--iterations", min=1, help="Override the config's iterations.")
+    ] = None,
+    rerun: Rerun = None,
+) -> None:
+    """Train the CNN-LSTM decomposer (unsupervised: images only), phase 1 then phase 2."""
+    with handled():
+        from dataclasses import replace
+
+        from calli.decompose.train import TrainConfig, train
+        from calli.record import Recorder
+
+        cfg = TrainConfig.from_json(_read_text(config)) if config else TrainConfig()
+        if iterations:
+            cfg = replace(cfg, iterations=iterations)
+        with (
+            Recorder(rerun, "train_decompose") as rec,
+            _progress_bar(f"phase {phase}", cfg.iterations) as step,
+        ):
+            path = train(
+                phase,
+                cfg,
+                seed=seed,
+                out_dir=out,
+                resume=resume,
+                init_from=init_from,
+                progress=step,
+                recorder=rec if rec.enabled else None,
+                max_minutes=minutes,
+            )
+        log(f"weights: {path}")
+
+
+@train_app.command("refine")
+def train_refine(
+    tool: Tool = "brush",
+    out: Annotated[Path, typer.Option("--out", help="Run folder (checkpoints, logs).")] = Path(
+        "runs/refine"
+    ),
+    config: Annotated[
+        Path | None, typer.Option("--config", help="SACSettings JSON (default: the recipe).")
+    ] = None,
+    manifest: Annotated[str, typer.Option("--manifest", help="Training manifest.")] = "train_1000",
+    glyphs: Annotated[int | None, typer.Option("--glyphs", min=1, help="Use the first N.")] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    minutes: Annotated[float | None, typer.Option("--minutes", min=0.05)] = None,
+    steps: Annotated[int | None, typer.Option("--steps", min=1, help="Total env steps.")] = None,
+) -> None:
+    """Train one tool's SAC policy across many glyphs of a training manifest."""
+    with handled():
+        import json
+        from dataclasses import replace
+
+        from calli.refine.sac import SACSettings, train_policy, training_glyphs
+
+        settings = SACSettings(**json.loads(_read_text(config))) if config else SACSettings()
+        if steps:
+            settings = replace(settings, total_steps=steps)
+        log(f"decomposing the {manifest} glyphs (cached in {out / 'coarse'}) …")
+        data = training_glyphs(manifest, glyphs, cache=out / "coarse")
+        with _progress_bar(f"train {tool}", settings.total_steps) as step:
+            path = train_policy(
+                tool, data, settings, seed, out / tool, progress=step, max_minutes=minutes
+            )
+        log(f"policy: {path}")
+
+
+def _read_text(path: Path) -> str:
+    from calli.errors import InputError
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    return path.read_text(encoding="utf-8")
 
 
 bench_app = typer.Typer(
