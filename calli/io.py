@@ -38,6 +38,9 @@ def write_atomic(dest: str | Path, data: bytes | str, *, inputs: tuple = ()) -> 
             raise InputError(f"{dest}: refusing to overwrite the input file")
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".part", dir=parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; a normal file respects the umask
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, dest)

@@ -4,8 +4,11 @@ The core is sans-IO (:meth:`DobotEmulator.handle_bytes`: request bytes in, reply
 sits behind two transports: an in-memory serial-like object for fast unit tests and a real
 pseudo-terminal served from a thread, which pyserial opens like a USB port. It keeps a motion
 queue with increasing uint64 indices, refuses targets outside :class:`Workspace` with alarm 0x11,
-records where the pen touched the paper and renders that record to a PNG. Faults can be
-injected (:class:`Faults`) to exercise every error path of the client.
+records where the pen touched the paper and renders that record to a PNG (line widths from z
+through a callable, so a pressed brush draws wide). Faults can be injected (:class:`Faults`) to
+exercise every error path of the client, and :meth:`DobotEmulator.reconnect` plugs the cable
+back in after a disconnect, keeping the queue and the drawing. The arm's geometry lives in
+:mod:`calli.robot.workspace` and is re-exported here.
 """
 
 from __future__ import annotations
@@ -20,106 +23,39 @@ import struct
 import threading
 import time
 from collections import deque
-from dataclasses import astuple, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import astuple, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from calli.errors import CorruptReply
 from calli.robot import commands as c
 from calli.robot.protocol import Frame, FrameDecoder
+from calli.robot.workspace import (
+    ALARM_JOINT_LIMIT,
+    ALARM_OUT_OF_WORKSPACE,
+    MAGICIAN,
+    Joints,
+    Point,
+    Workspace,
+)
 
 if TYPE_CHECKING:
     import numpy as np
 
-Point = tuple[float, float, float]  # x_mm, y_mm, z_mm
-Joints = tuple[float, float, float, float]  # j1..j4 in degrees
-
-ALARM_OUT_OF_WORKSPACE = 0x11
-ALARM_JOINT_LIMIT = 0x12
-
-
-@dataclass(frozen=True)
-class Workspace:
-    """Geometry and limits of the Magician, shared by the emulator and by pre-flight checks.
-
-    Figures are secondary sources (magician_ros2, pydobotlab); ``tool_offset_mm`` is the
-    horizontal distance from the forearm tip to the pen, an assumption to calibrate. Joint
-    convention: j2 is the rear arm's tilt from vertical, j3 the forearm's tilt below horizontal,
-    r = j1 + j4, and the Cartesian origin sits at the shoulder.
-    """
-
-    rear_arm_mm: float = 135.0
-    forearm_mm: float = 147.0
-    tool_offset_mm: float = 60.0
-    radius_min_mm: float = 80.0
-    radius_max_mm: float = 320.0
-    z_min_mm: float = -90.0
-    z_max_mm: float = 150.0
-    j1_limits_deg: tuple[float, float] = (-125.0, 125.0)
-    j2_limits_deg: tuple[float, float] = (-5.0, 90.0)
-    j3_limits_deg: tuple[float, float] = (-15.0, 60.0)
-    j4_limits_deg: tuple[float, float] = (-150.0, 150.0)
-
-    def inverse(self, x_mm: float, y_mm: float, z_mm: float, r_deg: float = 0.0) -> Joints | None:
-        """Joint angles (elbow up) that put the pen at the point; None if the arms cannot."""
-        l1, l2 = self.rear_arm_mm, self.forearm_mm
-        j1 = math.atan2(y_mm, x_mm)
-        wr, wz = math.hypot(x_mm, y_mm) - self.tool_offset_mm, z_mm
-        d = math.hypot(wr, wz)
-        if d > l1 + l2 or d < abs(l1 - l2) or d == 0.0:
-            return None
-        rear = math.atan2(wz, wr) + math.acos((l1 * l1 + d * d - l2 * l2) / (2 * l1 * d))
-        ex, ez = l1 * math.cos(rear), l1 * math.sin(rear)
-        j1_deg = math.degrees(j1)
-        j2_deg = 90.0 - math.degrees(rear)
-        j3_deg = -math.degrees(math.atan2(wz - ez, wr - ex))
-        return (j1_deg, j2_deg, j3_deg, r_deg - j1_deg)
-
-    def forward(self, j1_deg: float, j2_deg: float, j3_deg: float, j4_deg: float) -> Joints:
-        """The pen pose (x_mm, y_mm, z_mm, r_deg) for joint angles."""
-        j1, j2, j3 = (math.radians(a) for a in (j1_deg, j2_deg, j3_deg))
-        radial = self.rear_arm_mm * math.sin(j2) + self.forearm_mm * math.cos(j3)
-        radial += self.tool_offset_mm
-        z = self.rear_arm_mm * math.cos(j2) - self.forearm_mm * math.sin(j3)
-        return (radial * math.cos(j1), radial * math.sin(j1), z, j1_deg + j4_deg)
-
-    def violation(
-        self, x_mm: float, y_mm: float, z_mm: float, r_deg: float | None = None
-    ) -> tuple[int, str] | None:
-        """``(alarm code, reason)`` for an unreachable point, or None when it is fine."""
-        radius = math.hypot(x_mm, y_mm)
-        if not self.radius_min_mm <= radius <= self.radius_max_mm:
-            return ALARM_OUT_OF_WORKSPACE, (
-                f"radius {radius:.1f} mm is outside {self.radius_min_mm:g}..{self.radius_max_mm:g}"
-                " mm"
-            )
-        if not self.z_min_mm <= z_mm <= self.z_max_mm:
-            return ALARM_OUT_OF_WORKSPACE, (
-                f"z {z_mm:.1f} mm is outside {self.z_min_mm:g}..{self.z_max_mm:g} mm"
-            )
-        joints = self.inverse(x_mm, y_mm, z_mm, 0.0 if r_deg is None else r_deg)
-        if joints is None:
-            return ALARM_OUT_OF_WORKSPACE, f"({x_mm:.1f}, {y_mm:.1f}, {z_mm:.1f}) is out of reach"
-        limits = (self.j1_limits_deg, self.j2_limits_deg, self.j3_limits_deg, self.j4_limits_deg)
-        for n, (angle, (lo, hi)) in enumerate(zip(joints, limits, strict=True), start=1):
-            if n == 4 and r_deg is None:
-                continue
-            if not lo <= angle <= hi:
-                return ALARM_JOINT_LIMIT, f"joint J{n} at {angle:.1f} deg is outside {lo:g}..{hi:g}"
-        return None
-
-    def check(
-        self, x_mm: float, y_mm: float, z_mm: float, r_deg: float | None = None
-    ) -> str | None:
-        """Why the point is unreachable, or None when the arm can get there.
-
-        J4 is only checked when ``r_deg`` is given.
-        """
-        found = self.violation(x_mm, y_mm, z_mm, r_deg)
-        return None if found is None else found[1]
-
-
-MAGICIAN = Workspace()
+__all__ = [
+    "ALARM_JOINT_LIMIT",
+    "ALARM_OUT_OF_WORKSPACE",
+    "MAGICIAN",
+    "DobotEmulator",
+    "EmulatedSerial",
+    "Faults",
+    "Joints",
+    "Point",
+    "Workspace",
+    "png_bytes",
+    "stamp_discs",
+]
 
 
 def _frozen(values: Any) -> frozenset[int]:
@@ -443,7 +379,7 @@ class DobotEmulator:
         motion = self._current
         if motion is not None and self.time_scale is not None:
             elapsed = (time.monotonic() - motion.start_s) * self.time_scale
-            fraction = min(1.0, elapsed / motion.duration_s) if motion.duration_s else 1.0
+            fraction = min(1.0, max(0.0, elapsed / motion.duration_s)) if motion.duration_s else 1.0
             self._pen_travel_from_start(motion, fraction)
             self._current, self._done_index = None, motion.index
         self._running = False
@@ -465,7 +401,8 @@ class DobotEmulator:
             return _Motion(index, [start], cmd.duration_ms / 1000.0)
         if isinstance(cmd, c.SetCPCmd):
             delta = cmd.mode == c.CPMode.RELATIVE
-            goal = self._offset(start, (cmd.x_mm, cmd.y_mm, cmd.z_mm, 0.0), delta)
+            r_deg = 0.0 if delta else start[3]  # CP carries no r: it keeps the current one
+            goal = self._offset(start, (cmd.x_mm, cmd.y_mm, cmd.z_mm, r_deg), delta)
             path = self._checked([start, goal])
             speed = cmd.velocity_mm_s if cmd.velocity_mm_s > 0 else self._cp.junction_velocity_mm_s
             return self._timed(index, path, speed)
@@ -567,6 +504,17 @@ class DobotEmulator:
         for name in list(self._fds):
             self._close(name)
 
+    def reconnect(self) -> str:
+        """Plug the cable back in after a disconnect: forget the disconnect fault and serve a
+        new pseudo-terminal (its path is returned). The queue, the pose and the drawing are
+        kept, as they are on an arm that stayed powered while its USB link dropped."""
+        with self._lock:
+            self.disconnected = False
+            self.faults = replace(self.faults, disconnect_after=None)
+            self._decoder.clear()
+        self.stop()
+        return self.start()
+
     def _close(self, name: str) -> None:
         fd = self._fds.pop(name, None)
         if fd is not None:
@@ -610,17 +558,20 @@ class DobotEmulator:
 
     def render_png(
         self,
-        path: str | Path,
+        path: str | Path | None,
         *,
         px_per_mm: float = 4.0,
         pen_width_mm: float = 0.5,
         margin_mm: float = 5.0,
         bounds_mm: tuple[float, float, float, float] | None = None,
+        width_mm: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> np.ndarray:
         """Draw the touch record, seen from above with the robot below the picture (+x points
         up the image, +y to the left), black on white. ``bounds_mm`` is (x_min, y_min, x_max,
-        y_max); by default the drawing's extent plus ``margin_mm``. Returns the image array."""
-        import cv2
+        y_max); by default the drawing's extent plus ``margin_mm``. ``width_mm`` maps an array
+        of pen z (mm) to line widths (mm), e.g. the inverse of a calibration's width→z map, so a
+        pressed brush shows as a wide line; without it every line is ``pen_width_mm`` wide.
+        Writes a PNG when ``path`` is given; returns the uint8 image (0 = ink)."""
         import numpy as np
 
         strokes = self.touches
@@ -633,22 +584,63 @@ class DobotEmulator:
         x_min, y_min, x_max, y_max = bounds_mm
         height = max(1, math.ceil((x_max - x_min) * px_per_mm))
         width = max(1, math.ceil((y_max - y_min) * px_per_mm))
-        image = np.full((height, width), 255, np.uint8)
-        thickness = max(1, round(pen_width_mm * px_per_mm))
+        lines, widths = [], []
         for stroke in strokes:
-            xy = np.array(
-                [[(y_max - y) * px_per_mm, (x_max - x) * px_per_mm] for x, y, _ in stroke]
-            )
-            fixed = np.round(xy * 16).astype(np.int32)  # 4 fractional bits for cv2's shift
-            if len(fixed) == 1:
-                cv2.circle(image, tuple(fixed[0]), thickness * 8, 0, -1, cv2.LINE_AA, shift=4)
-            else:
-                cv2.polylines(image, [fixed], False, 0, thickness, cv2.LINE_AA, shift=4)
-        ok, png = cv2.imencode(".png", image)
-        if not ok:
-            raise OSError(f"could not encode the preview for {path}")
-        Path(path).write_bytes(png.tobytes())
+            xyz = np.asarray(stroke, dtype=float).reshape(-1, 3)
+            # Column from y, row from x; pixel centres at integers, as calli.render draws.
+            cols = (y_max - xyz[:, 1]) * px_per_mm
+            rows = (x_max - xyz[:, 0]) * px_per_mm
+            lines.append(np.column_stack([cols, rows]))
+            w = pen_width_mm if width_mm is None else width_mm(xyz[:, 2])
+            widths.append(np.broadcast_to(np.asarray(w, dtype=float), len(xyz)) * px_per_mm)
+        coverage = stamp_discs((height, width), lines, widths)
+        image = np.round(255.0 * (1.0 - coverage)).astype(np.uint8)
+        if path is not None:
+            Path(path).write_bytes(png_bytes(image, str(path)))
         return image
+
+
+def stamp_discs(
+    shape_hw: tuple[int, int],
+    polylines_px: Sequence[np.ndarray],
+    widths_px: Sequence[np.ndarray],
+    supersample: int = 4,
+) -> np.ndarray:
+    """Ink coverage in [0, 1] (H, W) of variable-width lines: discs of the local width every
+    quarter pixel along each polyline (N, 2: column, row; pixel centres at integers), drawn on a
+    supersampled canvas and box-filtered, the way :func:`calli.render.ink` draws strokes, so the
+    two can be compared pixel for pixel."""
+    import cv2
+    import numpy as np
+
+    ss, one = max(1, int(supersample)), 16  # cv2 takes 4 fractional bits
+    h, w = shape_hw
+    big = np.zeros((h * ss, w * ss), np.uint8)
+    for xy, wd in zip(polylines_px, widths_px, strict=True):
+        xy, wd = np.asarray(xy, float).reshape(-1, 2), np.asarray(wd, float).reshape(-1)
+        if len(xy) > 1:
+            seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+            along = np.concatenate([[0.0], np.cumsum(seg)])
+            t = np.linspace(0.0, along[-1], max(2, int(np.ceil(along[-1] * 4)) + 1))
+            xy = np.column_stack([np.interp(t, along, xy[:, 0]), np.interp(t, along, xy[:, 1])])
+            wd = np.interp(t, along, wd)
+        for (x, y), d in zip((xy + 0.5) * ss - 0.5, wd * ss, strict=True):
+            radius = max(d / 2.0, 0.5 * ss)
+            centre = (round(x * one), round(y * one))
+            cv2.circle(big, centre, round(radius * one), 255, -1, cv2.LINE_8, 4)
+    if ss > 1:
+        big = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+    return big.astype(np.float32) / 255.0
+
+
+def png_bytes(image: np.ndarray, name: str = "image") -> bytes:
+    """PNG encoding of a uint8 image."""
+    import cv2
+
+    ok, png = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"could not encode {name} as PNG")
+    return png.tobytes()
 
 
 class EmulatedSerial:
