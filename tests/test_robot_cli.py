@@ -1,0 +1,148 @@
+"""write / calibrate / emulate from the command line, against the in-process pty emulator."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from calli import formats as F
+from calli.cli import app
+from calli.robot.emulator import DobotEmulator
+
+runner = CliRunner()
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args], prog_name="calli")
+
+
+@pytest.fixture
+def emulator():
+    emu = DobotEmulator(paper_z_mm=0.0)
+    port = emu.start()
+    yield emu, port
+    emu.stop()
+
+
+def test_dry_run_prints_plan_and_preview(tmp_path, trajectory_example, calibration_example):
+    prev = tmp_path / "p.png"
+    res = run(
+        "write",
+        trajectory_example,
+        "-c",
+        calibration_example,
+        "--size",
+        "60mm",
+        "--dry-run",
+        "--preview",
+        prev,
+    )
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith("5 strokes") and "stroke 5:" in res.stdout
+    assert prev.read_bytes().startswith(b"\x89PNG")
+
+
+def test_write_over_pty(tmp_path, emulator, trajectory_example, calibration_example):
+    emu, port = emulator
+    res = run(
+        "write",
+        trajectory_example,
+        "-c",
+        calibration_example,
+        "--size",
+        "60mm",
+        "--port",
+        port,
+        "--journal",
+        tmp_path / "j.json",
+    )
+    assert res.exit_code == 0, res.output
+    emu.finish()
+    assert len(emu.touches) == 5
+    assert json.loads((tmp_path / "j.json").read_text())["completed"] == [0, 1, 2, 3, 4]
+
+
+def test_out_of_reach_refused_before_motion(
+    tmp_path, emulator, trajectory_example, calibration_example
+):
+    emu, port = emulator
+    res = run(
+        "write", trajectory_example, "-c", calibration_example, "--size", "400mm", "--port", port
+    )
+    assert res.exit_code == 1
+    err = res.stderr.strip()
+    assert err.startswith("calli: error: stroke ") and "\n" not in err
+    assert emu.touches == [] and emu.current_index == 0  # nothing moved
+
+
+def test_missing_port_and_calibration(trajectory_example, calibration_example):
+    res = run("write", trajectory_example, "-c", calibration_example, "--port", "/dev/calli-nope")
+    assert res.exit_code == 1 and "does not exist" in res.stderr
+    res = run("write", trajectory_example, "--port", "/dev/calli-nope")
+    assert res.exit_code == 1 and "--calibration" in res.stderr
+    res = run("write", trajectory_example, "-c", calibration_example)
+    assert res.exit_code == 1 and "--port" in res.stderr
+
+
+def test_write_gcode_uses_calibration(tmp_path, strokes_example, calibration_example):
+    out = tmp_path / "a.gcode"
+    res = run("write", strokes_example, "-c", calibration_example, "--size", "60mm", "--gcode", out)
+    assert res.exit_code == 0, res.output
+    g = out.read_text()
+    assert g.count("; stroke ") == 5 and "G0 Z20.000" in g
+
+
+def test_calibrate_fit_and_page(tmp_path, calibration_example):
+    csv = tmp_path / "m.csv"
+    csv.write_text("z_mm,width_mm\n-4,0\n-5,1.1\n-6,2.4\n-7,4.1\n-8,6.0\n-9,8.1\n")
+    out, plot = tmp_path / "cal.json", tmp_path / "fit.png"
+    res = run("calibrate", "fit", "-m", csv, "-o", out, "--plot", plot, "-c", calibration_example)
+    assert res.exit_code == 0, res.output
+    assert "linear" in res.stdout and "piecewise-linear" in res.stdout and "rms" in res.stdout
+    cal = F.load(out)
+    assert cal.width_to_z.kind == "piecewise-linear" and len(cal.measurements) == 6
+    assert plot.read_bytes().startswith(b"\x89PNG")
+    page = tmp_path / "page.json"
+    res = run(
+        "calibrate",
+        "page",
+        "-o",
+        page,
+        "-c",
+        out,
+        "--origin",
+        "290,40",
+        "--angle",
+        "-90",
+        "--width",
+        "80mm",
+        "--height",
+        "80mm",
+    )
+    assert res.exit_code == 0, res.output
+    res = run("calibrate", "page", "-o", tmp_path / "bad.json", "-c", out, "--origin", "500,0")
+    assert res.exit_code == 1 and "corner" in res.stderr and not (tmp_path / "bad.json").exists()
+
+
+def test_calibrate_bad_csv(tmp_path):
+    csv = tmp_path / "m.csv"
+    csv.write_text("z_mm,width_mm\n-4,abc\n")
+    res = run("calibrate", "fit", "-m", csv, "-o", tmp_path / "c.json")
+    assert res.exit_code == 1 and "m.csv:2" in res.stderr
+
+
+def test_calibrate_ladder_dry_run(tmp_path, calibration_example):
+    tpl = tmp_path / "ladder.csv"
+    res = run(
+        "calibrate", "ladder", "--dry-run", "-c", calibration_example, "-o", tpl, "--steps", "5"
+    )
+    assert res.exit_code == 0, res.output
+    assert len(tpl.read_text().strip().splitlines()) == 6  # header + 5 levels
+
+
+def test_emulate_prints_port(tmp_path):
+    res = run("emulate", "--seconds", "0.2", "--preview", tmp_path / "e.png")
+    assert res.exit_code == 0, res.output
+    assert res.stdout.strip().startswith("/dev/")
