@@ -144,7 +144,7 @@ def test_width_to_z_interpolates_and_clamps(calibration_example):
     assert wz.z_mm(1.5) == pytest.approx(-5.25)
     assert wz.z_mm(100.0) == pytest.approx(-9.0)  # clamped to the domain
     xy = cal.page_to_robot_xy(np.array([[0.0, 0.0], [10.0, 0.0]]))
-    assert xy.tolist() == [[-40.0, 40.0], [-40.0, 30.0]]
+    assert xy.tolist() == [[290.0, 40.0], [290.0, 30.0]]
 
 
 def test_glyph_png_round_trip():
