@@ -3,6 +3,8 @@
 Each file says what it is: ``{"format": "calli.strokes", "version": 1, ...}``. Reading a file
 (1) parses it, (2) runs one-step upgrades until it reaches the version this calli writes, (3)
 validates it against ``formats/<format>.v<version>.schema.json`` and (4) builds frozen records.
+Coordinates are continuous canvas pixels, origin at the top-left corner, y down: pixel (row i,
+column j) covers [j, j+1) × [i, i+1) and its centre is (j + 0.5, i + 0.5).
 The first bad field is named by its JSON path, e.g. ``strokes[3].segments[0].w1: must be >= 0``.
 Keys calli does not know are kept in ``extra`` and written back, so nothing is lost on a round trip.
 """

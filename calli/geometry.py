@@ -78,7 +78,7 @@ def _solve_control(pts: np.ndarray, t: np.ndarray, p0: np.ndarray, p2: np.ndarra
 
 
 def fit_quadratic(
-    pts: np.ndarray, iterations: int = 3
+    pts: np.ndarray, iterations: int = 2
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Least-squares quadratic Bézier through a polyline (M, 2) with fixed end points.
 
@@ -92,7 +92,7 @@ def fit_quadratic(
         return p0, (p0 + p2) / 2, p2, 0.0
     d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
     t = d / d[-1] if d[-1] > 0 else np.linspace(0, 1, len(pts))
-    dense_t = np.linspace(0.0, 1.0, 4 * len(pts) + 16)
+    dense_t = np.linspace(0.0, 1.0, min(4 * len(pts) + 16, 192))
     for _ in range(iterations + 1):
         p1 = _solve_control(pts, t, p0, p2)
         curve = bezier_points(p0, p1, p2, dense_t)

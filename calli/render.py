@@ -1,7 +1,9 @@
 """Stage 3: draw strokes and trajectories as PNG or SVG.
 
-Strokes render as variable-width centrelines: discs of the local width every half pixel along
-each Bézier. A trajectory renders with its tool: the footprint at every pose, and the convex hull
+Coordinates are continuous: pixel (i, j) covers [j, j+1) × [i, i+1), its centre at
+(j + 0.5, i + 0.5). Drawing happens on a 4× supersampled canvas that is box-filtered down, so edge
+pixels get their true coverage. Strokes render as variable-width centrelines: discs of the local
+width every half output pixel along each Bézier. A trajectory renders with its tool: the footprint at every pose, and the convex hull
 of each pair of consecutive footprints, so fast motion leaves no gaps.
 """
 
@@ -53,7 +55,7 @@ def _draw_centreline(img: np.ndarray, xyw: np.ndarray, s: float, colour) -> None
         r = max(w * s / 2.0, 0.5)
         cv2.circle(
             img,
-            (round(x * s * _ONE), round(y * s * _ONE)),
+            (round((x * s - 0.5) * _ONE), round((y * s - 0.5) * _ONE)),
             round(r * _ONE),
             colour,
             -1,
@@ -69,7 +71,7 @@ def _draw_footprints(
 
     prev = None
     for x, y, r, th in pts:
-        poly = tool.polygon(x * s, y * s, r * s, th, canvas_w * s)
+        poly = tool.polygon(x * s - 0.5, y * s - 0.5, r * s, th, canvas_w * s)
         shape = (
             poly
             if prev is None
@@ -106,7 +108,8 @@ def _draw(obj: Strokes | Trajectory, img: np.ndarray, s: float, colours) -> None
 def _draw_big(obj: Strokes | Trajectory, img: np.ndarray, s: float, colours) -> None:
     if isinstance(obj, Strokes):
         for stroke, c in zip(obj.strokes, colours, strict=False):
-            _draw_centreline(img, sample_stroke(stroke, step_px=0.5 / max(s, 1e-6)), s, _c(c))
+            # A disc every 2 drawing px (half an output px at 4× supersampling) is smooth enough.
+            _draw_centreline(img, sample_stroke(stroke, step_px=2.0 / max(s, 1e-6)), s, _c(c))
     else:
         tool = get_tool(obj.tool.name, obj.tool.params)
         for pts, c in zip(obj.strokes, colours, strict=False):
