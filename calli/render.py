@@ -3,8 +3,9 @@
 Coordinates are continuous: pixel (i, j) covers [j, j+1) × [i, i+1), its centre at
 (j + 0.5, i + 0.5). Drawing happens on a 4× supersampled canvas that is box-filtered down, so edge
 pixels get their true coverage. Strokes render as variable-width centrelines: discs of the local
-width every half output pixel along each Bézier. A trajectory renders with its tool: the footprint at every pose, and the convex hull
-of each pair of consecutive footprints, so fast motion leaves no gaps.
+width every half output pixel along each Bézier. A trajectory renders with its tool: the
+footprint at every pose, and the convex hull of each pair of consecutive footprints, so fast
+motion leaves no gaps.
 """
 
 from __future__ import annotations
