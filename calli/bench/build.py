@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import bz2
-import contextlib
 import hashlib
 import json
 import os
@@ -190,13 +189,10 @@ def hanzi_writer_dir() -> Path:
 
 
 def gb2312_hanzi() -> list[str]:
-    """The 6,763 GB2312 hanzi: every two-byte code of rows 16–87 that the codec decodes."""
-    out = []
-    for row in range(16, 88):
-        for cell in range(1, 95):
-            with contextlib.suppress(UnicodeDecodeError):  # row 55 ends at cell 89
-                out.append(bytes([0xA0 + row, 0xA0 + cell]).decode("gb2312"))
-    return out
+    """The 6,763 GB2312 hanzi (see calli.fonts, which the font batch jobs share)."""
+    from calli.fonts import gb2312_hanzi as hanzi
+
+    return hanzi()
 
 
 def read_hanzi_writer(folder: Path, chars: Iterable[str]) -> dict[str, dict]:
