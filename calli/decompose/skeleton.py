@@ -43,328 +43,36 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
+from calli.decompose.skeleton_graph import (
+    _arc,
+    _direction,
+    _length,
+    _point_at,
+    _radius,
+    chains,
+    clean_mask,
+    merge_junctions,
+    pair_branches,
+    pixel_graph,
+    prune_spurs,
+)
 from calli.formats import Provenance, Segment, Stroke, Strokes, encode_glyph
 from calli.geometry import polyline_to_stroke, resample_polyline
 
-SPUR_K = 1.6
-JOIN_K = 1.5
-DIR_NEAR, DIR_FAR = 0.8, 2.8  # in stroke radii from the node
-MAX_TURN_DEG = 55.0
 CORNER_DEG = 40.0
 HOOK_FRAC, HOOK_PX = 0.35, 14.0
 FLAT_DEG = 30.0
 BAND = 0.07
 CUT_TOL = 0.12
 NEAR = 0.04
-MIN_SPECK_PX = 6
 BLOB_ELONGATION = 1.3
 FIT_TOL_PX = 1.0
 WIDTH_TOL_PX = 1.0
 _CHUNK = 16  # most points per Bézier segment
-_OFFS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
-
-
-@dataclass
-class _Edge:
-    u: int
-    v: int
-    pts: np.ndarray  # (N, 2) x, y from node u to node v
-    alive: bool = True
-
-
-@dataclass
-class _Graph:
-    centre: list[np.ndarray] = field(default_factory=list)  # per node, x, y
-    junction: list[bool] = field(default_factory=list)
-    lone: list[int] = field(default_factory=list)  # nodes that were isolated pixels
-    edges: list[_Edge] = field(default_factory=list)
-
-    def degrees(self) -> np.ndarray:
-        deg = np.zeros(len(self.centre), int)
-        for e in self.edges:
-            if e.alive:
-                deg[e.u] += 1
-                deg[e.v] += 1
-        return deg
-
-    def half_edges(self) -> list[list[tuple[int, int]]]:
-        """Per node, its half-edges (edge, end); end 0 is the edge's start, 1 its end."""
-        out: list[list[tuple[int, int]]] = [[] for _ in self.centre]
-        for i, e in enumerate(self.edges):
-            if e.alive:
-                out[e.u].append((i, 0))
-                out[e.v].append((i, 1))
-        return out
-
-
-# --------------------------------------------------------------------------- graph
-
-
-def clean_mask(mask: np.ndarray) -> np.ndarray:
-    """Fill pin holes, smooth the edge, drop specks; a thin drawing (the 3×3 median would
-    erase over a tenth of it) keeps its edge as it is."""
-    import cv2
-    from skimage.morphology import remove_small_holes, remove_small_objects
-
-    m = remove_small_holes(np.asarray(mask, bool), max_size=MIN_SPECK_PX)
-    smooth = cv2.medianBlur(m.astype(np.uint8) * 255, 3) > 0
-    if smooth.sum() >= 0.9 * m.sum():
-        m = smooth
-    return remove_small_objects(m, max_size=MIN_SPECK_PX, connectivity=2)
-
-
-def pixel_graph(skel: np.ndarray) -> _Graph:
-    """Nodes (ends, junction clusters, ring anchors) and edges traced between them."""
-    from scipy.ndimage import convolve, label
-
-    sk = np.pad(np.asarray(skel, bool), 1)
-    nb = convolve(sk.astype(np.uint8), np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]]), mode="constant")
-    nb = nb * sk
-    node = np.full(sk.shape, -1, int)
-    g = _Graph()
-    lab, n_j = label(sk & (nb >= 3), structure=np.ones((3, 3)))
-    members: list[list[tuple[int, int]]] = [[] for _ in range(n_j)]
-    jr, jc = np.nonzero(lab)
-    for r, c, k in zip(jr.tolist(), jc.tolist(), lab[jr, jc].tolist(), strict=True):
-        members[k - 1].append((r, c))
-        node[r, c] = k - 1
-    for pix in members:
-        rc = np.array(pix, float)
-        g.centre.append(np.array([rc[:, 1].mean() - 1, rc[:, 0].mean() - 1]))
-        g.junction.append(True)
-    for r, c in zip(*np.nonzero(sk & (nb <= 1)), strict=True):
-        if nb[r, c] == 0:
-            g.lone.append(len(members))
-        node[r, c] = len(members)
-        members.append([(int(r), int(c))])
-        g.centre.append(np.array([c - 1.0, r - 1.0]))
-        g.junction.append(False)
-    seen = np.zeros(sk.shape, bool)
-    pairs: set = set()
-
-    def walk(n: int, p, q) -> None:
-        path, prev, cur = [p, q], p, q
-        while node[cur] < 0:
-            seen[cur] = True
-            nxt = [
-                (cur[0] + dr, cur[1] + dc)
-                for dr, dc in _OFFS
-                if sk[cur[0] + dr, cur[1] + dc] and (cur[0] + dr, cur[1] + dc) != prev
-            ]
-            nxt = [t for t in nxt if not seen[t] or node[t] >= 0]
-            if not nxt:
-                break
-            # Prefer a node pixel: it closes the edge where a staircase offers two ways on.
-            nxt.sort(key=lambda t: node[t] < 0)
-            prev, cur = cur, nxt[0]
-            path.append(cur)
-        end = node[cur] if node[cur] >= 0 else _add_node(g, node, cur, False)
-        g.edges.append(_Edge(n, int(end), _xy(path, g, n, int(end))))
-
-    for n, pix in enumerate(members):
-        for p in pix:
-            for dr, dc in _OFFS:
-                q = (p[0] + dr, p[1] + dc)
-                if not sk[q] or node[q] == n:
-                    continue
-                if node[q] >= 0:
-                    key = (min(p, q), max(p, q))
-                    if key not in pairs and (node[q], n) not in pairs:
-                        pairs.add(key)
-                        pairs.add((n, int(node[q])))
-                        g.edges.append(_Edge(n, int(node[q]), _xy([p, q], g, n, int(node[q]))))
-                elif not seen[q]:
-                    walk(n, p, q)
-    # Rings with no node at all: anchor each at its first pixel.
-    for r, c in zip(*np.nonzero(sk & ~seen & (node < 0)), strict=True):
-        if seen[r, c]:
-            continue
-        a = _add_node(g, node, (r, c), False)
-        q = next((r + dr, c + dc) for dr, dc in _OFFS if sk[r + dr, c + dc])
-        seen[r, c] = True
-        walk(a, (r, c), q)
-    return g
-
-
-def _add_node(g: _Graph, node: np.ndarray, rc, junction: bool) -> int:
-    node[rc] = len(g.centre)
-    g.centre.append(np.array([rc[1] - 1.0, rc[0] - 1.0]))
-    g.junction.append(junction)
-    return int(node[rc])
-
-
-def _xy(path, g: _Graph, u: int, v: int) -> np.ndarray:
-    pts = np.array([(c - 1.0, r - 1.0) for r, c in path])
-    if g.junction[u]:
-        pts[0] = g.centre[u]
-    if g.junction[v]:
-        pts[-1] = g.centre[v]
-    return pts
-
-
-def _length(pts: np.ndarray) -> float:
-    if len(pts) < 2:
-        return 0.0
-    d = np.diff(pts, axis=0)
-    return float(np.hypot(d[:, 0], d[:, 1]).sum())
-
-
-def _arc(pts: np.ndarray) -> np.ndarray:
-    """Cumulative arc length at each point, starting at 0."""
-    out = np.zeros(len(pts))
-    if len(pts) > 1:
-        d = np.diff(pts, axis=0)
-        np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=out[1:])
-    return out
-
-
-def _radius(dt: np.ndarray, xy) -> float:
-    h, w = dt.shape
-    c, r = round(min(max(xy[0], 0), w - 1)), round(min(max(xy[1], 0), h - 1))
-    return float(dt[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2].max())
-
-
-def prune_spurs(g: _Graph, dt: np.ndarray) -> None:
-    """Drop end-to-junction edges shorter than SPUR_K radii, shortest first, iterating."""
-    changed = True
-    while changed:
-        changed = False
-        deg = g.degrees()
-        cands = []
-        for i, e in enumerate(g.edges):
-            if not e.alive or e.u == e.v:
-                continue
-            for end, other in ((e.u, e.v), (e.v, e.u)):
-                if not g.junction[end] and deg[end] == 1 and deg[other] >= 3:
-                    cands.append((_length(e.pts), i, end, other))
-        for length, i, end, other in sorted(cands):
-            e = g.edges[i]
-            if e.alive and deg[other] >= 3 and length < SPUR_K * _radius(dt, g.centre[other]):
-                e.alive = False
-                deg[end] -= 1
-                deg[other] -= 1
-                changed = True
-        # Tiny loops between one junction and itself are junction noise.
-        for e in g.edges:
-            if (
-                e.alive
-                and e.u == e.v
-                and g.junction[e.u]
-                and _length(e.pts) < 4 * _radius(dt, g.centre[e.u])
-            ):
-                e.alive = False
-                changed = True
-
-
-def merge_junctions(g: _Graph, dt: np.ndarray) -> None:
-    """Contract short edges between junctions: two strokes crossing often skeletonise as two
-    Y-junctions a few px apart, and only the merged node sees all four branches."""
-    parent = list(range(len(g.centre)))
-
-    def root(n: int) -> int:
-        while parent[n] != n:
-            parent[n] = parent[parent[n]]
-            n = parent[n]
-        return n
-
-    for e in sorted((e for e in g.edges if e.alive), key=lambda e: _length(e.pts)):
-        if e.u == e.v or not (g.junction[e.u] and g.junction[e.v]):
-            continue
-        ru, rv = root(e.u), root(e.v)
-        reach = JOIN_K * max(_radius(dt, g.centre[e.u]), _radius(dt, g.centre[e.v]))
-        if ru != rv and _length(e.pts) <= reach:
-            parent[rv] = ru
-            e.alive = False
-    groups: dict[int, list[int]] = {}
-    for n in range(len(g.centre)):
-        groups.setdefault(root(n), []).append(n)
-    for r, ns in groups.items():
-        if len(ns) > 1:
-            g.centre[r] = np.mean([g.centre[n] for n in ns], axis=0)
-    for e in g.edges:
-        if not e.alive:
-            continue
-        e.u, e.v = root(e.u), root(e.v)
-        e.pts = e.pts.copy()
-        e.pts[0], e.pts[-1] = (
-            (g.centre[e.u] if g.junction[e.u] else e.pts[0]),
-            (g.centre[e.v] if g.junction[e.v] else e.pts[-1]),
-        )
-
-
-def _away(g: _Graph, he: tuple[int, int]) -> np.ndarray:
-    """The polyline of a half-edge, starting at its node."""
-    e = g.edges[he[0]]
-    return e.pts if he[1] == 0 else e.pts[::-1]
-
-
-def _point_at(pts: np.ndarray, s: float) -> np.ndarray:
-    d = _arc(pts)
-    s = min(s, d[-1])
-    return np.array([np.interp(s, d, pts[:, 0]), np.interp(s, d, pts[:, 1])])
-
-
-def _direction(pts: np.ndarray, r: float) -> np.ndarray:
-    total = _length(pts)
-    near, far = min(DIR_NEAR * r, 0.3 * total), min(DIR_FAR * r + 3.0, total)
-    v = _point_at(pts, far) - _point_at(pts, near)
-    n = np.hypot(*v)
-    return v / n if n > 1e-9 else np.array([1.0, 0.0])
-
-
-def pair_branches(g: _Graph, dt: np.ndarray) -> dict:
-    """Half-edge → half-edge it continues into, at every node."""
-    link: dict = {}
-    for n, hes in enumerate(g.half_edges()):
-        if len(hes) == 2:
-            link[hes[0]], link[hes[1]] = hes[1], hes[0]
-            continue
-        if len(hes) < 3:
-            continue
-        r = max(_radius(dt, g.centre[n]), 1.0)
-        dirs = [_direction(_away(g, he), r) for he in hes]
-        cands = []
-        for i in range(len(hes)):
-            for j in range(i + 1, len(hes)):
-                # Straight on: the two branches leave the node in opposite directions.
-                turn = math.degrees(math.acos(float(np.clip(-dirs[i] @ dirs[j], -1, 1))))
-                cands.append((turn, i, j))
-        used: set[int] = set()
-        for turn, i, j in sorted(cands):
-            if turn <= MAX_TURN_DEG and i not in used and j not in used:
-                used |= {i, j}
-                link[hes[i]], link[hes[j]] = hes[j], hes[i]
-    return link
-
-
-def chains(g: _Graph, link: dict) -> list[tuple[np.ndarray, bool]]:
-    """Polylines following the pairings; (points, closed)."""
-    used: set[int] = set()
-    out = []
-
-    def follow(he) -> np.ndarray:
-        parts, cur = [], he
-        while True:
-            used.add(cur[0])
-            parts.append(_away(g, cur) if not parts else _away(g, cur)[1:])
-            nxt = link.get((cur[0], 1 - cur[1]))
-            if nxt is None or nxt[0] in used:
-                return np.vstack(parts)
-            cur = nxt
-
-    alive = [i for i, e in enumerate(g.edges) if e.alive]
-    for i in alive:
-        for end in (0, 1):
-            if i not in used and (i, end) not in link:
-                out.append((follow((i, end)), False))
-    for i in alive:
-        if i not in used:
-            out.append((follow((i, 0)), True))
-    return out
 
 
 # --------------------------------------------------------------------------- strokes
