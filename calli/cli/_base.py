@@ -1,0 +1,220 @@
+"""The ``calli`` command line: the app, its conventions and the helpers every command shares.
+
+Each command parses options, makes one library call and prints. Heavy libraries (torch, cv2,
+tianshou, rerun) are imported inside the commands that need them, so ``calli --help`` is instant.
+Conventions for every command: ``-`` is stdin/stdout; JSON goes to stdout when there is no
+``-o``; progress and logs go to stderr (``--quiet`` silences them); exit codes are 0 ok,
+1 input or processing error, 2 usage; errors are one line unless ``--debug``.
+"""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(
+    name="calli",
+    help="Rewrite calligraphy: glyph image → ordered strokes → tool trajectory → paper.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+
+class _State:
+    debug = False
+    quiet = False
+
+
+state = _State()
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(stderr=True, quiet=state.quiet, highlight=False)
+
+
+def log(msg: str) -> None:
+    """A line for the user on stderr (never stdout, which pipes carry)."""
+    if not state.quiet:
+        _console().print(msg)
+
+
+def fail(msg: str, code: int = 1) -> typer.Exit:
+    sys.stderr.write(f"calli: error: {msg}\n")
+    return typer.Exit(code)
+
+
+@contextmanager
+def handled():
+    """Turn library errors into one line on stderr and an exit code, unless --debug."""
+    from calli.errors import CalliError
+
+    try:
+        yield
+    except typer.Exit:
+        raise
+    except CalliError as e:
+        if state.debug:
+            raise
+        raise fail(str(e), e.exit_code) from None
+    except KeyboardInterrupt:
+        raise fail("interrupted", 130) from None
+    except (OSError, ValueError) as e:
+        if state.debug:
+            raise
+        raise fail(str(e) or type(e).__name__) from None
+    except Exception as e:
+        if state.debug:
+            raise
+        raise fail(
+            f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)"
+        ) from None
+
+
+def _version(value: bool) -> None:
+    if value:
+        from calli import __version__
+
+        typer.echo(f"calli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress or logs on stderr.")
+    ] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+) -> None:
+    state.debug = debug
+    state.quiet = quiet
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+_UNITS_MM = {"mm": 1.0, "cm": 10.0, "in": 25.4, "px": 25.4 / 96.0, "pt": 25.4 / 72.0}
+
+
+def parse_length_mm(text: str) -> float:
+    """'80mm', '8cm', '3in', '300px' (CSS px) or a bare number of mm."""
+    t = text.strip().lower()
+    for unit, k in _UNITS_MM.items():
+        if t.endswith(unit):
+            t, scale = t[: -len(unit)], k
+            break
+    else:
+        scale = 1.0
+    try:
+        value = float(t) * scale
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not a length such as 80mm, 8cm or 3in") from None
+    if not 0 < value <= 10_000:
+        raise typer.BadParameter(f"{text!r} must be between 0 and 10 m")
+    return value
+
+
+def _output_kind(out: str, fmt: str | None, default: str) -> str:
+    if fmt:
+        return fmt
+    suffix = Path(out).suffix.lower().lstrip(".")
+    return suffix if out != "-" and suffix else default
+
+
+In = Annotated[str, typer.Argument(help="Input file, or - for stdin.", show_default=False)]
+Out = Annotated[str, typer.Option("--output", "-o", help="Output file, or - for stdout.")]
+Rerun = Annotated[
+    Path | None,
+    typer.Option("--rerun", help="Also log intermediate canvases to this Rerun .rrd file."),
+]
+
+
+TOOL_NAMES = ("brush", "fude", "marker")
+
+
+def _check_tool(tool: str) -> str:
+    if tool not in TOOL_NAMES:
+        raise typer.BadParameter(f"{tool!r} is not a tool; choose brush, fude or marker")
+    return tool
+
+
+Tool = Annotated[
+    str, typer.Option("--tool", "-t", callback=_check_tool, help="brush, fude or marker.")
+]
+
+
+@contextmanager
+def _progress_bar(label: str, total: int):
+    """A rich bar on stderr; yields ``step(done, total, scores)``. Silent when total is 0."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    with Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.description}"),
+        console=_console(),
+        transient=True,
+        disable=state.quiet or total <= 0,
+    ) as bar:
+        task = bar.add_task("", total=max(total, 1))
+
+        def step(done: int, total_: int, scores: dict | None = None) -> None:
+            desc = " ".join(f"{k} {v:.3g}" for k, v in (scores or {}).items() if _is_num(v))
+            bar.update(task, completed=done, total=total_, description=desc[:60])
+
+        yield step
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def parse_xy(text: str | None, what: str = "--at") -> tuple[float, float] | None:
+    """'X,Y' in mm."""
+    if text is None:
+        return None
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"{what} takes X,Y in mm, e.g. 10,20; got {text!r}") from None
+    return (x, y)
+
+
+Port = Annotated[
+    str | None, typer.Option("--port", "-p", help="Serial port of the arm, e.g. /dev/ttyUSB0.")
+]
+Calib = Annotated[
+    Path | None, typer.Option("--calibration", "-c", help="A calli.calibration file.")
+]
+Baud = Annotated[int, typer.Option("--baud", help="Serial speed.")]
+
+
+def _load_calibration(path: Path | None, required: bool = True):
+    from calli import formats
+    from calli.errors import InputError
+
+    if path is None:
+        if required:
+            raise InputError("give --calibration CAL.json (make one with `calli calibrate`)")
+        return None
+    return formats.load_as(path, formats.Calibration)
+
+
+def _read_text(path: Path) -> str:
+    from calli.errors import InputError
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    return path.read_text(encoding="utf-8")

@@ -1,0 +1,226 @@
+"""Long jobs: train and bench."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from calli.cli._base import (
+    Rerun,
+    Tool,
+    _console,
+    _progress_bar,
+    _read_text,
+    app,
+    fail,
+    handled,
+    log,
+    state,
+)
+
+train_app = typer.Typer(help="Train the shipped models (long jobs: checkpoints and resume).")
+app.add_typer(train_app, name="train")
+
+
+@train_app.command("decompose")
+def train_decompose(
+    phase: Annotated[
+        int, typer.Option("--phase", min=1, max=2, help="1: line drawings, 2: glyphs.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Run folder (checkpoints, logs).")] = Path(
+        "runs/decompose"
+    ),
+    config: Annotated[
+        Path | None, typer.Option("--config", help="TrainConfig JSON (default: the recipe).")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    init_from: Annotated[
+        Path | None, typer.Option("--init-from", help="Start from these weights (phase 2).")
+    ] = None,
+    resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
+    minutes: Annotated[
+        float | None, typer.Option("--minutes", min=0.05, help="Stop after this wall time.")
+    ] = None,
+    iterations: Annotated[
+        int | None, typer.Option("--iterations", min=1, help="Override the config's iterations.")
+    ] = None,
+    rerun: Rerun = None,
+) -> None:
+    """Train the CNN-LSTM decomposer (unsupervised: images only), phase 1 then phase 2."""
+    with handled():
+        from dataclasses import replace
+
+        from calli.decompose.train import TrainConfig, train
+        from calli.record import Recorder
+
+        cfg = TrainConfig.from_json(_read_text(config)) if config else TrainConfig()
+        if iterations:
+            cfg = replace(cfg, iterations=iterations)
+        with (
+            Recorder(rerun, "train_decompose") as rec,
+            _progress_bar(f"phase {phase}", cfg.iterations) as step,
+        ):
+            path = train(
+                phase,
+                cfg,
+                seed=seed,
+                out_dir=out,
+                resume=resume,
+                init_from=init_from,
+                progress=step,
+                recorder=rec if rec.enabled else None,
+                max_minutes=minutes,
+            )
+        log(f"weights: {path}")
+
+
+@train_app.command("refine")
+def train_refine(
+    tool: Tool = "brush",
+    out: Annotated[Path, typer.Option("--out", help="Run folder (checkpoints, logs).")] = Path(
+        "runs/refine"
+    ),
+    config: Annotated[
+        Path | None, typer.Option("--config", help="SACSettings JSON (default: the recipe).")
+    ] = None,
+    manifest: Annotated[str, typer.Option("--manifest", help="Training manifest.")] = "train_1000",
+    glyphs: Annotated[int | None, typer.Option("--glyphs", min=1, help="Use the first N.")] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    minutes: Annotated[float | None, typer.Option("--minutes", min=0.05)] = None,
+    steps: Annotated[int | None, typer.Option("--steps", min=1, help="Total env steps.")] = None,
+) -> None:
+    """Train one tool's SAC policy across many glyphs of a training manifest."""
+    with handled():
+        import json
+        from dataclasses import replace
+
+        from calli.refine.sac import SACSettings, train_policy, training_glyphs
+
+        settings = SACSettings(**json.loads(_read_text(config))) if config else SACSettings()
+        if steps:
+            settings = replace(settings, total_steps=steps)
+        log(f"decomposing the {manifest} glyphs (cached in {out / 'coarse'}) …")
+        data = training_glyphs(manifest, glyphs, cache=out / "coarse")
+        with _progress_bar(f"train {tool}", settings.total_steps) as step:
+            path = train_policy(
+                tool, data, settings, seed, out / tool, progress=step, max_minutes=minutes
+            )
+        log(f"policy: {path}")
+
+
+bench_app = typer.Typer(
+    help="Measure decompose methods against ground truth (SNR, Chamfer, IoU, order).",
+    invoke_without_command=True,
+    no_args_is_help=False,
+)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.callback()
+def bench(
+    ctx: typer.Context,
+    method: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--method",
+            "-m",
+            help="gt, sorted-gt, skeleton, model, or model:WEIGHTS (repeatable).",
+        ),
+    ] = None,
+    set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",
+    limit: Annotated[
+        int | None, typer.Option("--limit", min=1, help="Only the first N glyphs.")
+    ] = None,
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Write the report JSON.")
+    ] = None,
+    sheet: Annotated[
+        Path | None, typer.Option("--sheet", help="Write a contact sheet PNG.")
+    ] = None,
+) -> None:
+    """Run decompose methods over a benchmark set and print the table.
+
+    [dim]calli bench --method gt --method skeleton --method model -o report.json[/dim]
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    with handled():
+        import json
+
+        from calli.bench import run as bench_run
+        from calli.io import write_atomic
+
+        methods = method or ["gt", "sorted-gt", "skeleton", "model"]
+        for m in methods:
+            if m == "model" or m.startswith("model:"):
+                bench_run.register(m, _bench_model(m.partition(":")[2] or None))
+        for p in (output, sheet):
+            if p is not None and not p.parent.is_dir():
+                raise fail(f"{p}: the folder {p.parent} does not exist")
+        report = _bench_with_progress(bench_run, methods, set_name, limit)
+        headers, rows = bench_run.table_rows(report)
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(title=f"{set_name}: {report.n_glyphs} glyphs", title_justify="left")
+        for i, h in enumerate(headers):
+            table.add_column(h, justify="left" if i == 0 else "right")
+        for r in rows:
+            table.add_row(*r)
+        Console(highlight=False, width=None if sys.stdout.isatty() else 132).print(table)
+        if output:
+            write_atomic(output, json.dumps(bench_run.report_json(report), indent=1) + "\n")
+            log(f"wrote {output}")
+        if sheet:
+            bench_run.contact_sheet(report, sheet)
+            log(f"wrote {sheet}")
+
+
+def _bench_model(weights: str | None):
+    from calli.pipeline import decomposer
+
+    run = decomposer("model", weights)
+    return lambda image, glyph: run(image, source=glyph.char)
+
+
+def _bench_with_progress(bench_run, methods, set_name, limit):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=_console(),
+        transient=True,
+        disable=state.quiet,
+    ) as bar:
+        tasks: dict[str, int] = {}
+
+        def progress(name: str, i: int, n: int) -> None:
+            if name not in tasks:
+                tasks[name] = bar.add_task(name, total=n)
+            bar.update(tasks[name], completed=i)
+
+        return bench_run.run_bench(methods, set_name, limit, progress)
+
+
+@bench_app.command("build")
+def bench_build(
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Where to build (default: the package data).")
+    ] = None,
+    check: Annotated[
+        bool, typer.Option("--check", help="Rebuild in a temporary folder and compare checksums.")
+    ] = False,
+) -> None:
+    """Rebuild the benchmark set and training manifests from Debian's font and hanzi-writer-data."""
+    with handled():
+        from calli.bench import build as b
+
+        args = (["--out", str(out)] if out else []) + (["--check"] if check else [])
+        code = b.main(args)
+        if code:
+            raise typer.Exit(code)

@@ -1,0 +1,365 @@
+"""Commands for the pipeline's stages: decompose, refine, render, validate, example."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from calli.cli._base import (
+    In,
+    Out,
+    Rerun,
+    Tool,
+    _console,
+    _output_kind,
+    _progress_bar,
+    app,
+    fail,
+    handled,
+    log,
+    parse_length_mm,
+    state,
+)
+
+# --------------------------------------------------------------------------- commands
+
+
+@app.command()
+def decompose(
+    inputs: Annotated[
+        list[str] | None,
+        typer.Argument(help="Image files or folders (recursive), or - for image bytes on stdin."),
+    ] = None,
+    output: Annotated[
+        str,
+        typer.Option("--output", "-o", help="Output file, - for stdout, or a folder for a batch."),
+    ] = "-",
+    method: Annotated[
+        str, typer.Option("--method", "-m", help="model (learned) or skeleton (classical).")
+    ] = "default",
+    weights: Annotated[
+        str | None,
+        typer.Option("--weights", help="Model weights (.safetensors); default: shipped."),
+    ] = None,
+    font: Annotated[
+        Path | None,
+        typer.Option("--font", help="Render glyphs from a font file or a folder of fonts."),
+    ] = None,
+    text: Annotated[str | None, typer.Option("--text", help="With --font: the characters.")] = None,
+    charset: Annotated[
+        str | None, typer.Option("--charset", help="With --font: gb2312, or all the font covers.")
+    ] = None,
+    size: Annotated[
+        int, typer.Option("--size", min=32, max=2048, help="Font glyph size, px.")
+    ] = 256,
+    workers: Annotated[
+        int, typer.Option("--workers", "-j", min=1, help="Processes for a batch.")
+    ] = 1,
+    resume: Annotated[
+        bool, typer.Option("--resume/--no-resume", help="Batch: skip outputs already finished.")
+    ] = True,
+    rerun: Rerun = None,
+) -> None:
+    """Recover ordered strokes from glyph images: writes calli.strokes v1.
+
+    [dim]calli decompose glyph.png > strokes.json[/dim]
+    [dim]calli decompose scans/ -o strokes/ --workers 2[/dim]
+    [dim]calli decompose --font gkai00mp.ttf --text 永字八法 -o yong/[/dim]
+    """
+    with handled():
+        from calli import batch, fonts, formats
+        from calli.errors import InputError
+        from calli.pipeline import DEFAULT_METHOD, decomposer
+
+        method = DEFAULT_METHOD if method == "default" else method
+        if font is None and (text or charset):
+            raise InputError("--text and --charset go with --font")
+        if font is not None and inputs:
+            raise InputError("give images or --font, not both")
+        if font is not None and bool(text) == bool(charset):
+            raise InputError("with --font, give either --text or --charset")
+        inputs = inputs or (["-"] if font is None else [])
+        out = Path(output)
+        single_font = font is not None and font.is_file() and text and len(text) == 1
+        single_image = (
+            font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
+        )
+        if (single_font or single_image) and not (output != "-" and out.is_dir()):
+            run = decomposer(method, weights)
+            if single_font:
+                job = batch.Job(f"{font.name}:{text}", out, font=font, char=text)
+                grey, source = batch.load_job_image(job, size), job.name
+            else:
+                from calli.io import read_image
+
+                grey, source = read_image(inputs[0]), inputs[0]
+            strokes = run(grey, source=source)
+            if rerun:
+                _record_decompose(strokes, grey, rerun)
+            write_atomic_json(output, formats.dumps(strokes), inputs)
+            if output != "-":
+                log(f"wrote {output} ({len(strokes.strokes)} strokes)")
+            return
+        if output == "-":
+            raise InputError("a batch needs an output folder: -o DIR")
+        if "-" in inputs:
+            raise InputError("stdin (-) takes a single image, not a batch")
+        if font is not None:
+            files = fonts.font_files(font)
+            chars_for = (
+                (lambda f: list(dict.fromkeys(text)))
+                if text
+                else (lambda f: fonts.charset(charset, f))
+            )
+            jobs = batch.font_jobs(files, chars_for, out)
+        else:
+            jobs = batch.image_jobs([Path(i) for i in inputs], out)
+        if not jobs:
+            raise InputError("nothing to decompose: no image files found")
+        out.mkdir(parents=True, exist_ok=True)
+        report = _run_with_progress(jobs, method, weights, workers, resume)
+        log(
+            f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
+            f"{len(report.failed)} failed → {out}"
+        )
+        if report.failed:
+            for name, why in report.failed:
+                sys.stderr.write(f"  failed: {name}: {why}\n")
+            raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
+
+
+def write_atomic_json(output: str, text: str, inputs) -> None:
+    from calli.io import write_atomic
+
+    write_atomic(output, text, inputs=tuple(inputs))
+
+
+def _run_with_progress(jobs, method, weights, workers, resume):
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from calli.batch import run_batch
+
+    with Progress(
+        TextColumn("decompose"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.description}"),
+        console=_console(),
+        transient=True,
+        disable=state.quiet,
+    ) as bar:
+        task = bar.add_task("", total=len(jobs))
+        return run_batch(
+            jobs,
+            method,
+            weights,
+            workers=workers,
+            resume=resume,
+            progress=lambda name: bar.update(task, advance=1, description=name[-40:]),
+        )
+
+
+def _record_decompose(strokes, grey, path: Path) -> None:
+    """The input glyph, then the canvas after each stroke on the ``stroke`` timeline."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from calli import render as r
+    from calli.record import Recorder
+
+    with Recorder(path, "decompose") as rec:
+        rec.image("input", (np.asarray(grey) * 255).astype(np.uint8))
+        for i in range(len(strokes.strokes)):
+            rec.set_step("stroke", i + 1)
+            rec.image(
+                "canvas", r.picture(replace(strokes, strokes=strokes.strokes[: i + 1]), order=True)
+            )
+
+
+@app.command()
+def refine(
+    source: In = "-",
+    tool: Tool = "brush",
+    output: Out = "-",
+    weights: Annotated[
+        str | None, typer.Option("--weights", help="Policy weights; default: the shipped one.")
+    ] = None,
+    finetune: Annotated[
+        int, typer.Option("--finetune", min=0, help="Continue SAC on this glyph for N steps.")
+    ] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
+    rerun: Rerun = None,
+) -> None:
+    """Adapt coarse strokes to a writing tool: writes calli.trajectory v1.
+
+    [dim]calli decompose g.png | calli refine - --tool brush | calli render - -o out.png[/dim]
+    """
+    with handled():
+        from calli import formats
+        from calli.io import write_atomic
+        from calli.record import Recorder
+        from calli.refine.infer import load_policy
+        from calli.refine.infer import refine as run
+
+        strokes = formats.load_as(source, formats.Strokes)
+        policy = load_policy(tool, weights)
+        with Recorder(rerun, "refine") as rec, _progress_bar("finetune", finetune) as step:
+            traj = run(
+                strokes,
+                tool,
+                policy=policy,
+                finetune_steps=finetune,
+                progress=step,
+                recorder=rec if rec.enabled else None,
+                seed=seed,
+            )
+        write_atomic(output, formats.dumps(traj), inputs=(source,))
+        if output != "-":
+            log(f"wrote {output} ({tool}, {len(traj.strokes)} strokes)")
+
+
+@app.command()
+def render(
+    source: In = "-",
+    output: Out = "-",
+    fmt: Annotated[
+        str | None,
+        typer.Option("--format", "-f", help="png, svg or gcode (default: from the output name)."),
+    ] = None,
+    size: Annotated[
+        int | None, typer.Option("--size", min=8, max=8192, help="PNG width in px.")
+    ] = None,
+    order: Annotated[
+        bool, typer.Option("--order", help="Colour strokes by writing order, blue → red, numbered.")
+    ] = False,
+    overlay: Annotated[
+        bool, typer.Option("--overlay", help="Draw over the source glyph in grey.")
+    ] = False,
+    width: Annotated[
+        str | None,
+        typer.Option("--width", help="SVG/G-code width, e.g. 80mm (default: 1 px = 1 CSS px)."),
+    ] = None,
+    rerun: Rerun = None,
+    gcode: Annotated[
+        bool, typer.Option("--gcode", help="Write G-code for a GRBL plotter.")
+    ] = False,
+    pen: Annotated[
+        str, typer.Option("--pen", help="G-code: pen on the 'z' axis or 'servo'.")
+    ] = "z",
+    z_up: Annotated[float, typer.Option("--z-up", help="G-code: pen-up Z, mm.")] = 5.0,
+    z_down: Annotated[float, typer.Option("--z-down", help="G-code: pen-down Z, mm.")] = 0.0,
+    feed: Annotated[float, typer.Option("--feed", min=1, help="G-code: feed, mm/min.")] = 1500.0,
+) -> None:
+    """Draw a strokes or trajectory file as PNG, SVG or plotter G-code.
+
+    [dim]calli render strokes.json -o out.png --order[/dim]
+    [dim]calli render strokes.json -o out.svg --width 80mm[/dim]
+    [dim]calli render art.svg --gcode --pen servo --width 80mm -o art.gcode[/dim]
+    """
+    with handled():
+        from calli import formats
+        from calli import render as r
+        from calli.io import write_atomic
+
+        kind = "gcode" if gcode else _output_kind(output, fmt, "png")
+        kind = "gcode" if kind in ("nc", "gc", "ngc") else kind
+        if kind not in ("png", "svg", "gcode"):
+            raise fail(f"{output}: cannot write .{kind}; choose png, svg or gcode (use --format)")
+        width_mm = parse_length_mm(width) if width else None
+        if kind == "gcode":
+            from calli.gcode import GcodeSettings, to_gcode
+            from calli.plan import load_drawing
+
+            drawing = load_drawing(source, size_mm=width_mm)
+            settings = GcodeSettings(pen=pen, z_up_mm=z_up, z_down_mm=z_down, draw_mm_min=feed)
+            write_atomic(output, to_gcode(drawing, settings), inputs=(source,))
+            if output != "-":
+                log(
+                    f"wrote {output} ({len(drawing.strokes)} strokes, {drawing.length_mm():.0f} mm)"
+                )
+            return
+        if kind == "png" and output == "-" and sys.stdout.isatty():
+            raise fail("refusing to write a PNG to the terminal; give -o FILE.png")
+        obj = formats.load_as(source, formats.Strokes, formats.Trajectory)
+        data = (
+            r.svg(obj, width_mm, order=order) if kind == "svg" else r.png(obj, size, order, overlay)
+        )
+        if rerun:
+            _record_render(obj, rerun, size)
+        write_atomic(output, data, inputs=(source,))
+        if output != "-":
+            log(f"wrote {output} ({len(obj.strokes)} strokes)")
+
+
+def _record_render(obj, path: Path, size: int | None) -> None:
+    """Log the canvas after each stroke on the ``stroke`` timeline."""
+    from dataclasses import replace
+
+    from calli import render as r
+    from calli.record import Recorder
+
+    with Recorder(path, "render") as rec:
+        for i in range(len(obj.strokes)):
+            rec.set_step("stroke", i + 1)
+            rec.image(
+                "canvas", r.picture(replace(obj, strokes=obj.strokes[: i + 1]), size, order=True)
+            )
+
+
+@app.command()
+def validate(source: In = "-") -> None:
+    """Check any calli file against its schema; print its format and version, or the first error."""
+    with handled():
+        from calli import formats
+
+        obj = formats.load(source)
+        typer.echo(f"{obj.format} v{formats.CURRENT[obj.format]}: valid, {_describe(obj)}")
+
+
+def _describe(obj) -> str:
+    from calli import formats
+
+    if isinstance(obj, formats.Calibration):
+        return f"{obj.robot_model}, page {obj.page_width_mm:g}×{obj.page_height_mm:g} mm"
+    n = len(obj.strokes)
+    canvas = f"{obj.canvas.width_px}×{obj.canvas.height_px} px"
+    if isinstance(obj, formats.Trajectory):
+        return f"{obj.tool.name}, {n} strokes, {sum(len(p) for p in obj.strokes)} poses, {canvas}"
+    return f"{n} strokes, {sum(len(s.segments) for s in obj.strokes)} segments, {canvas}"
+
+
+@app.command()
+def example(
+    name: Annotated[str, typer.Argument(help="Which bundled glyph (see --list).")] = "yong",
+    output: Out = "-",
+    list_: Annotated[bool, typer.Option("--list", help="List the bundled glyphs.")] = False,
+) -> None:
+    """Write a bundled glyph image (a PNG), for trying calli without data of your own.
+
+    [dim]calli example | calli decompose - | calli render - -o yong.png[/dim]
+    """
+    with handled():
+        from calli.errors import InputError
+        from calli.io import write_atomic
+        from calli.resources import data_dir
+
+        found = {p.stem: p for p in sorted((data_dir() / "examples").glob("*.png"))}
+        if list_:
+            typer.echo("\n".join(found))
+            return
+        if name not in found:
+            raise InputError(f"no bundled glyph {name!r}; choose one of {', '.join(found)}")
+        if output == "-" and sys.stdout.isatty():
+            raise fail("refusing to write a PNG to the terminal; pipe it or give -o FILE.png")
+        write_atomic(output, found[name].read_bytes())
