@@ -15,13 +15,18 @@ max over segments. Everything is one batched tensor expression, so the cost is
 Coordinates are window-relative: the patch spans [-1, 1] on both axes (x right, y down), pixel
 centres at ``-1 + (2 i + 1) / P``. Radii are in the same units.
 
-Measured on this machine (2 cores, torch 2.13 CPU, one thread), ``python -m
-calli.decompose.raster``: B = 16, P = 32, 10 samples: forward 0.33 ms, forward + backward
-1.2 ms per call; B = 128: 2.4 ms / 8.9 ms. Gradient check (float64, finite differences, step
-1e-6, a 6-pixel patch, all 8 parameters): max relative error ~1e-8 — see
-``tests/test_decompose_raster.py``. Gradient quality: the sigmoid edge gives non-zero gradient
-within ~3 σ of the stroke edge (σ = 1 px by default), so a stroke far from any target ink gets
-its pull from the coarse levels of the image pyramid (``losses.image_loss``), not from here.
+Measured on this machine (2 shared cores, torch 2.13 CPU, one thread, other jobs running),
+``python -m calli.decompose.raster``: B = 16, P = 32, 10 samples: forward 5.6 ms, forward +
+backward 10 ms; B = 128: 48 ms / 100 ms. The model uses 8 samples (7 segments), about 20% less.
+Pasting the patch into the 128² canvas (``model.paste``, grid_sample) costs another ~5.5 ms
+forward + backward at B = 16; one training iteration (B = 16, T = 24) is ~0.6–1.3 s depending
+on the load. Gradient check (float64, central differences with step 1e-6, a 6 × 6 patch,
+5 samples, all 8 parameters): max relative error 3e-10 against autograd, see
+``tests/test_decompose_raster.py``. Gradient quality: the sigmoid edge gives a non-zero
+gradient within ~3 σ of the stroke's edge (σ = 1 patch px in training), so a stroke far from
+any ink is pulled by the coarse levels of the image pyramid and by the attraction term
+(``losses``), not by this function; a stroke of zero length centred on a line gets zero
+gradient along the line (a saddle), which is why the model starts with a common heading.
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ from __future__ import annotations
 import torch
 
 
-def bezier_points(p0: torch.Tensor, p1: torch.Tensor, p2: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+def bezier_points(
+    p0: torch.Tensor, p1: torch.Tensor, p2: torch.Tensor, t: torch.Tensor
+) -> torch.Tensor:
     """Points of B quadratic Béziers at S parameters: (B, 2) ×3, (S,) → (B, S, 2)."""
     t = t.view(1, -1, 1)  # (1, S, 1)
     a, b, c = p0.unsqueeze(1), p1.unsqueeze(1), p2.unsqueeze(1)  # (B, 1, 2)

@@ -1,0 +1,63 @@
+"""The shipped decomposer: it loads, decomposes a glyph into valid strokes, and refuses blanks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calli import formats as F
+from calli.decompose.infer import decompose, decompose_batch, load_model
+from calli.errors import InputError, ModelError
+from calli.io import read_image
+from calli.resources import data_dir, weights_dir
+
+YONG = data_dir() / "examples" / "yong.png"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+def test_shipped_weights_load(model):
+    assert model.cfg.canvas == 128
+    assert model.weights_id.startswith("decompose-default@")
+    assert (weights_dir() / "decompose-default.json").exists()
+
+
+def test_glyph_decomposes_into_valid_strokes(model):
+    grey = read_image(YONG)
+    s = decompose(grey, model=model, source="yong.png")
+    doc = F.to_dict(s)  # validates against the schema
+    assert doc["format"] == "calli.strokes"
+    assert s.canvas == F.Canvas(grey.shape[1], grey.shape[0])
+    assert s.provenance.method == "model" and s.provenance.source == "yong.png"
+    assert s.strokes and s.glyph_png
+    pts = np.array([p for st in s.strokes for g in st.segments for p in (g.p0, g.p2)])
+    assert (pts > -5).all() and (pts < 261).all()  # strokes stay on the 256-px glyph
+
+
+def test_any_polarity_size_and_channels(model):
+    grey = read_image(YONG)
+    light_on_dark = 1 - grey
+    rgba = np.dstack(
+        [
+            np.repeat((grey * 255).astype(np.uint8)[:, :, None], 3, 2),
+            np.full(grey.shape, 255, np.uint8),
+        ]
+    )
+    small = grey[::2, ::2]
+    out = decompose_batch([light_on_dark, rgba, small], model)
+    assert all(o.strokes for o in out)
+    assert out[2].canvas == F.Canvas(128, 128)
+
+
+@pytest.mark.parametrize("img", [np.ones((64, 64)), np.zeros((64, 64))], ids=["blank", "all-ink"])
+def test_blank_or_all_ink_refused(model, img):
+    with pytest.raises(InputError, match="blank|all ink"):
+        decompose(img, model=model)
+
+
+def test_missing_weights_are_a_model_error(tmp_path):
+    with pytest.raises(ModelError):
+        load_model(tmp_path / "nope.safetensors")
