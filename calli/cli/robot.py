@@ -98,8 +98,9 @@ def write(
 
         jpath = journal or Path(f"{source if source != '-' else 'calli-write'}.journal.json")
         sha = file_sha256(source) if source != "-" else None
+        serial_port = open_port(port, baud)  # a missing port fails before any file is written
         j = Journal.open(jpath, plan, resume=resume, source_sha256=sha)
-        with DobotClient(open_port(port, baud)) as client, _stroke_bars() as progress:
+        with DobotClient(serial_port) as client, _stroke_bars() as progress:
             report = execute(plan, client, journal=j, resume=resume, home=home, progress=progress)
         log(
             f"drew {len(report.drawn)} strokes ({len(report.skipped)} already done) in "

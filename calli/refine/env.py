@@ -106,7 +106,9 @@ def directions(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rho = np.ones(len(xy))
     if len(xy) > 2:
         a, b = xy[1:-1] - xy[:-2], xy[2:] - xy[1:-1]
-        cos = (a * b).sum(1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9)
+        cos = (a * b).sum(1) / np.maximum(
+            np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9
+        )
         rho[1:-1] = np.sqrt(np.clip((1 - cos) / 2, 0, 1))  # sin(turn / 2)
     return v, rho
 
@@ -128,7 +130,14 @@ class Glyph:
         mask = decode_glyph(strokes.glyph_png)
         w = strokes.canvas.width_px
         if mask.shape != (strokes.canvas.height_px, w):
-            mask = cv2.resize(mask.astype(np.uint8), (w, strokes.canvas.height_px), interpolation=cv2.INTER_NEAREST) > 0
+            mask = (
+                cv2.resize(
+                    mask.astype(np.uint8),
+                    (w, strokes.canvas.height_px),
+                    interpolation=cv2.INTER_NEAREST,
+                )
+                > 0
+            )
         step = step_px if step_px is not None else 4.0 * w / 256
         pts = stroke_points(strokes, step, extend)
         return cls(mask, contour_distance(mask), pts, territories(mask, pts), w)
@@ -148,7 +157,9 @@ def territories(mask: np.ndarray, points: Sequence[np.ndarray]) -> np.ndarray:
     out = np.full((h, w), -1, np.int16)
     if lab.max() == 0:
         return out
-    _, labels = cv2.distanceTransformWithLabels((lab == 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    _, labels = cv2.distanceTransformWithLabels(
+        (lab == 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
     zero = lab == 0
     owner = np.zeros(labels.max() + 1, np.int32)
     owner[labels[~zero]] = lab[~zero]  # label id of each centreline pixel → its stroke
@@ -191,7 +202,9 @@ class CalliEnv(gym.Env):
         self.tool: Utensil = get_tool(tool)
         if glyphs is None:
             glyphs = synthetic_glyphs(n_synthetic, seed=synthetic_seed)
-        self.glyphs = [g if isinstance(g, Glyph) else Glyph.from_strokes(g, step_px, extend) for g in glyphs]
+        self.glyphs = [
+            g if isinstance(g, Glyph) else Glyph.from_strokes(g, step_px, extend) for g in glyphs
+        ]
         self.glyphs = [g for g in self.glyphs if g.points]
         if not self.glyphs:
             raise ValueError("no glyph with strokes to train on")
@@ -239,7 +252,9 @@ class CalliEnv(gym.Env):
         self.prev_poly: np.ndarray | None = None
         self.prev_act = np.zeros(self.action_space.shape, np.float32)
         self.r = min(_bilinear(g.dist, *self.P[0]), self.cap)
-        self.theta = float(self.tool.initial_theta(math.degrees(math.atan2(self.V[0, 1], self.V[0, 0]))))
+        self.theta = float(
+            self.tool.initial_theta(math.degrees(math.atan2(self.V[0, 1], self.V[0, 0])))
+        )
         self.poses = np.zeros((len(self.P), 4))
 
     def _reach_px(self, w: float) -> float:
@@ -265,7 +280,17 @@ class CalliEnv(gym.Env):
         d = self.prev_act
         return np.clip(
             np.array(
-                [j / max(n - 1, 1), self.r / self.cap, self._length_ratio(self.r), rel, self.RHO[j], d[0], d[1], v[0], v[1]],
+                [
+                    j / max(n - 1, 1),
+                    self.r / self.cap,
+                    self._length_ratio(self.r),
+                    rel,
+                    self.RHO[j],
+                    d[0],
+                    d[1],
+                    v[0],
+                    v[1],
+                ],
                 np.float32,
             ),
             -1.0,
@@ -285,25 +310,54 @@ class CalliEnv(gym.Env):
             motion = math.degrees(math.atan2(v[1], v[0]))
         else:
             m = pos - self.poses[self.i - 1, :2]
-            motion = math.degrees(math.atan2(m[1], m[0])) if np.hypot(*m) > 0.1 else math.degrees(math.atan2(v[1], v[0]))
+            motion = (
+                math.degrees(math.atan2(m[1], m[0]))
+                if np.hypot(*m) > 0.1
+                else math.degrees(math.atan2(v[1], v[0]))
+            )
         turn = float(a[2]) if self.tool.controls_theta else 0.0
         if self.i == 0 and not self.tool.controls_theta:
             theta = self.theta
         else:
             theta = self.tool.next_theta(self.theta, motion, turn)
-        size = self.tool.fixed_r_px(self.g.canvas_w) if isinstance(self.tool, Marker) else max(r, 0.5)
+        size = (
+            self.tool.fixed_r_px(self.g.canvas_w) if isinstance(self.tool, Marker) else max(r, 0.5)
+        )
         return np.array([pos[0], pos[1], size, theta, r])
 
     def step(self, action):
         x, y, size, theta, r = self.place(action)
+        iou_before = self.iou
+        reward = self._stamp(x, y, size, theta, r)
+        self.prev_act = np.clip(np.asarray(action, np.float32), -1, 1)
+        terminated = self.i >= len(self.P)
+        if self.dense_iou:
+            reward += IOU_SCALE * (self.iou - iou_before)
+        elif terminated:
+            reward += IOU_SCALE * self.iou
+        info = {"iou": self.iou} if terminated else {}
+        return self._obs(), float(reward), terminated, False, info
+
+    def _stamp(
+        self, x: float, y: float, size: float, theta: float, r: float, shape: bool = True
+    ) -> float:
+        """Stamp one pose (footprint + hull with the previous one); returns the shape reward."""
         poly = self.tool.polygon(x, y, size, theta, self.g.canvas_w) - [self.x0, self.y0]
-        foot = self._fill(poly)
-        hull = foot if self.prev_poly is None else self._fill(cv2.convexHull(np.vstack([self.prev_poly, poly]).astype(np.float32))[:, 0])
         n = len(self.P)
         h = self.i / max(n - 1, 1)
+        middle = 0.2 <= h <= 0.8
+        # The footprint alone is rasterised only where it is needed: first pose, or an end.
+        foot = self._fill(poly) if self.prev_poly is None or (shape and not middle) else None
+        if self.prev_poly is None:
+            hull = foot
+        else:
+            pts = np.vstack([self.prev_poly, poly]).astype(np.float32)
+            hull = self._fill(cv2.convexHull(pts)[:, 0])
         reward = 0.0
         # Adaptive shape reward (eq. 1), divided by T as in eq. 3.
-        if 0.2 <= h <= 0.8:
+        if not shape:
+            pass
+        elif middle:
             if self.i > 0:
                 q, q0 = max(r, 0.5) / self.cap, max(self.r, 0.5) / self.cap
                 reward -= math.sqrt(1 / q) * abs(1 / q - 1 / q0) / n
@@ -313,24 +367,28 @@ class CalliEnv(gym.Env):
                 o_tool = int(m.sum())
                 o_in = int((m & self.G[sl]).sum())
                 reward += (2 * o_in - o_tool) / max(o_tool, 1) / n
-        iou_before = self.iou
         sl, m = hull
         if m is not None:
             new = m & ~self.ink[sl]
             self.ink[sl] |= m
             self.n_hit += int((new & self.T[sl]).sum())
             self.n_out += int((new & ~self.G[sl]).sum())
-        self.poses[self.i] = (x, y, size, theta)
+        if self.i < len(self.poses):
+            self.poses[self.i] = (x, y, size, theta)
         self.prev_poly, self.r, self.theta = poly, r, theta
-        self.prev_act = np.clip(np.asarray(action, np.float32), -1, 1)
         self.i += 1
-        terminated = self.i >= n
-        if self.dense_iou:
-            reward += IOU_SCALE * (self.iou - iou_before)
-        elif terminated:
-            reward += IOU_SCALE * self.iou
-        info = {"iou": self.iou} if terminated else {}
-        return self._obs(), float(reward), terminated, False, info
+        return reward
+
+    def replay(self, glyph: int, stroke: int, poses: np.ndarray) -> float:
+        """The territory IoU that given poses (M, 4) of a stroke reach; no policy involved.
+
+        Used to compare a policy's poses with other candidates, e.g. the unrefined ones.
+        """
+        self._start(self.glyphs[glyph], stroke)
+        for x, y, size, theta in np.asarray(poses, float):
+            r = min(_bilinear(self.g.dist, x, y), self.cap)
+            self._stamp(x, y, size, theta, r, shape=False)
+        return self.iou
 
     @property
     def iou(self) -> float:

@@ -1,0 +1,155 @@
+"""Refinement quality per tool on a 50-glyph subset of the benchmark.
+
+For every glyph the coarse strokes come from the unsupervised skeleton baseline
+(calli.decompose.skeleton). Each tool then writes them twice: unrefined (calli.utensils
+.poses_along, the coarse strokes as they are) and refined by the shipped policy. Both are
+rendered with calli.render.ink and compared with the glyph by IoU (coverage > 0.5 against
+the glyph's ink). Pen lifts are strokes − 1; ms/glyph times refine() alone, after a warm-up.
+"Policy only" is refine(guard=False): no per-stroke fallback to the unrefined poses.
+
+    python bench/refine_quality.py [--n 50] [--set kaiti200] [--json OUT]
+    python bench/refine_quality.py --docs docs      # the README images, docs/refine-{tool}.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def subset(glyphs: list, n: int) -> list:
+    """``n`` glyphs spread evenly over the set (it is sorted by code point)."""
+    if n >= len(glyphs):
+        return glyphs
+    idx = np.linspace(0, len(glyphs) - 1, n).round().astype(int)
+    return [glyphs[i] for i in idx]
+
+
+def docs_images(folder: str, image: str | None = None, weights_dir: str | None = None) -> None:
+    """The same glyph (永 by default) written unrefined and refined by each tool, side by side."""
+    from pathlib import Path
+
+    import cv2
+
+    from calli.decompose.skeleton import decompose
+    from calli.io import png_bytes, read_image
+    from calli.refine.infer import iou, load_policy, refine, unrefined
+    from calli.render import picture
+    from calli.resources import data_dir
+
+    grey = read_image(image or data_dir() / "examples" / "yong.png")
+    strokes = decompose(grey)
+    mask = grey < 0.5
+    size = 384
+    for tool in ("brush", "fude", "marker"):
+        w = None if weights_dir is None else f"{weights_dir}/refine-{tool}.safetensors"
+        ref = refine(strokes, tool, policy=load_policy(tool, w))
+        raw = unrefined(strokes, tool)
+        panels = []
+        for name, obj in (("coarse strokes", strokes), ("unrefined", raw), ("refined", ref)):
+            img = picture(obj, size=size, overlay=True)
+            label = name if obj is strokes else f"{name}  IoU {iou(obj, mask):.3f}"
+            cv2.putText(
+                img, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (20, 20, 160), 1, cv2.LINE_AA
+            )
+            panels.append(img)
+        sheet = np.hstack(
+            [np.pad(p, ((4, 4), (4, 4), (0, 0)), constant_values=255) for p in panels]
+        )
+        cv2.putText(
+            sheet,
+            tool,
+            (size * 3 - 80, size - 10),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.8,
+            (0, 0, 0),
+            2,
+            cv2.LINE_AA,
+        )
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        (Path(folder) / f"refine-{tool}.png").write_bytes(png_bytes(sheet))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=50)
+    ap.add_argument("--set", default="kaiti200")
+    ap.add_argument("--tools", default="brush,fude,marker")
+    ap.add_argument("--weights-dir", default=None, help="folder with refine-{tool}.safetensors")
+    ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--docs", default=None, help="write the README images into this folder and stop"
+    )
+    ap.add_argument("--image", default=None, help="glyph image for --docs (default: 永)")
+    args = ap.parse_args()
+    if args.docs:
+        docs_images(args.docs, args.image, args.weights_dir)
+        return
+
+    import torch
+
+    torch.set_num_threads(1)
+    from calli.bench.groundtruth import load_set
+    from calli.decompose.skeleton import decompose
+    from calli.refine.infer import iou, load_policy, pen_lifts, refine, unrefined
+
+    glyphs = subset(load_set(args.set), args.n)
+    coarse = [decompose(g.image) for g in glyphs]
+    masks = [g.ink for g in glyphs]
+    rows = []
+    for tool in args.tools.split(","):
+        w = None if args.weights_dir is None else f"{args.weights_dir}/refine-{tool}.safetensors"
+        policy = load_policy(tool, w)
+        refine(coarse[0], tool, policy=policy)  # warm-up
+        iu, ir, ip, lc, lr, ms = [], [], [], [], [], []
+        for s, m in zip(coarse, masks, strict=True):
+            t = time.perf_counter()
+            traj = refine(s, tool, policy=policy)
+            ms.append(1000 * (time.perf_counter() - t))
+            iu.append(iou(unrefined(s, tool), m))
+            ir.append(iou(traj, m))
+            ip.append(iou(refine(s, tool, policy=policy, guard=False), m))
+            lc.append(pen_lifts(s))
+            lr.append(pen_lifts(traj))
+        iu, ir = np.array(iu), np.array(ir)
+        rows.append(
+            {
+                "tool": tool,
+                "glyphs": len(coarse),
+                "iou_unrefined": float(iu.mean()),
+                "iou_refined": float(ir.mean()),
+                "iou_policy_only": float(np.mean(ip)),
+                "glyphs_improved": int((ir > iu).sum()),
+                "pen_lifts_coarse": int(sum(lc)),
+                "pen_lifts_refined": int(sum(lr)),
+                "glyphs_with_more_lifts": int(sum(b > a for a, b in zip(lc, lr, strict=True))),
+                "ms_per_glyph": float(np.mean(ms)),
+                "ms_per_glyph_max": float(np.max(ms)),
+                "policy": str(policy.path.name),
+                "policy_train_seconds": policy.card.get("train_seconds"),
+            }
+        )
+    print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from calli.decompose.skeleton\n")
+    print(
+        "| tool | IoU unrefined | IoU refined | IoU policy only (no guard) | glyphs improved "
+        "| pen lifts coarse → refined | ms/glyph (max) |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(
+            f"| {r['tool']} | {r['iou_unrefined']:.3f} | {r['iou_refined']:.3f} | "
+            f"{r['iou_policy_only']:.3f} | "
+            f"{r['glyphs_improved']}/{r['glyphs']} | "
+            f"{r['pen_lifts_coarse']} → {r['pen_lifts_refined']} | "
+            f"{r['ms_per_glyph']:.0f} ({r['ms_per_glyph_max']:.0f}) |"
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,303 @@
+"""Apply a trained refinement policy to coarse strokes: Strokes → Trajectory.
+
+The shipped actor is a 9 → 64 → 128 → |a| MLP; it runs here in plain numpy (no torch, no
+tianshou import), a few microseconds per step, so that refining a glyph costs milliseconds.
+Before the policy runs, false breaks are joined: when one stroke ends where the next begins,
+the gap between them lies inside the ink and the directions agree, the two are written as one
+stroke (the paper's Fig. 6 repair). Joining only ever removes pen lifts.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from calli.errors import InputError, ModelError
+from calli.formats import (
+    Provenance,
+    Segment,
+    Stroke,
+    Strokes,
+    Tool,
+    Trajectory,
+    decode_glyph,
+)
+from calli.geometry import sample_stroke
+from calli.refine.env import CalliEnv, Glyph, contour_distance
+from calli.utensils import get_tool, poses_along
+
+METHOD = "calli.refine.sac"
+#: Longest false break joined, as a fraction of the canvas width.
+MAX_GAP = 0.12
+#: Least cosine between the stroke's end direction, the gap and the next stroke's start.
+MIN_COS = 0.6
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A deterministic actor with the card that says how its env was configured."""
+
+    tool: str
+    card: dict
+    path: Path
+    hidden: tuple[
+        tuple[np.ndarray, np.ndarray], ...
+    ]  # (W, b) of the hidden layers, ReLU after each
+    mu: tuple[np.ndarray, np.ndarray]
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """tanh(μ(s)) for one observation (9,) or a batch (B, 9)."""
+        h = np.asarray(obs, np.float32)
+        for w, b in self.hidden:
+            h = np.maximum(h @ w.T + b, 0.0)
+        return np.tanh(h @ self.mu[0].T + self.mu[1])
+
+
+def default_weights(tool: str) -> Path:
+    from calli.resources import weights_dir
+
+    return weights_dir() / f"refine-{tool}.safetensors"
+
+
+def load_policy(tool: str, weights: str | Path | None = None) -> Policy:
+    """The policy of ``tool`` from ``weights`` (a .safetensors with its .json card beside it),
+    or the shipped one when ``weights`` is None."""
+    from safetensors.numpy import load_file
+
+    get_tool(tool)
+    path = Path(weights) if weights is not None else default_weights(tool)
+    card_path = path.with_suffix(".json")
+    if not path.is_file() or not card_path.is_file():
+        raise ModelError(f"no refinement policy for the {tool} at {path} (and its .json card)")
+    card = json.loads(card_path.read_text())
+    if card.get("tool") != tool:
+        raise ModelError(f"{path} is a policy for the {card.get('tool')!r}, not the {tool!r}")
+    t = load_file(str(path))
+    pre = "actor.preprocess.model.model."
+    idx = sorted({int(k[len(pre) :].split(".")[0]) for k in t if k.startswith(pre)})
+    hidden = tuple((t[f"{pre}{i}.weight"], t[f"{pre}{i}.bias"]) for i in idx)
+    mu = (t["actor.mu.model.0.weight"], t["actor.mu.model.0.bias"])
+    if hidden[0][0].shape[1] != card["obs_dim"] or mu[0].shape[0] != card["act_dim"]:
+        raise ModelError(f"{path}: the networks do not match the card")
+    return Policy(tool, card, path, hidden, mu)
+
+
+# --------------------------------------------------------------------------- false breaks
+
+
+def _end_dir(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
+    d = xy[-1] - xy[max(0, len(xy) - 1 - span)] if at_end else xy[min(span, len(xy) - 1)] - xy[0]
+    return d / max(float(np.hypot(*d)), 1e-9)
+
+
+def join_false_breaks(strokes: Strokes, mask: np.ndarray) -> Strokes:
+    """Merge consecutive strokes whose gap lies in the ink and whose directions agree."""
+    if len(strokes.strokes) < 2:
+        return strokes
+    dist = contour_distance(mask)
+    w = strokes.canvas.width_px
+    out = [strokes.strokes[0]]
+    for nxt in strokes.strokes[1:]:
+        a, b = sample_stroke(out[-1], 1.0), sample_stroke(nxt, 1.0)
+        p, q = a[-1, :2], b[0, :2]
+        gap = q - p
+        n = float(np.hypot(*gap))
+        da, db = _end_dir(a[:, :2], True), _end_dir(b[:, :2], False)
+        if n <= MAX_GAP * w:
+            g = gap / n if n > 1e-6 else da
+            ok_dir = (da @ g) >= MIN_COS and (g @ db) >= MIN_COS if n > 2 else (da @ db) >= MIN_COS
+            t = np.linspace(0, 1, max(2, int(n) + 1))[:, None]
+            line = p + t * gap
+            xi = np.clip(np.round(line[:, 0]).astype(int), 0, mask.shape[1] - 1)
+            yi = np.clip(np.round(line[:, 1]).astype(int), 0, mask.shape[0] - 1)
+            if ok_dir and bool((dist[yi, xi] >= 1.0).all()):
+                bridge = Segment(
+                    tuple(p), tuple((p + q) / 2), tuple(q), float(a[-1, 2]), float(b[0, 2])
+                )
+                segs = out[-1].segments + ((bridge,) if n > 1e-6 else ()) + nxt.segments
+                out[-1] = Stroke(segs)
+                continue
+        out.append(nxt)
+    return replace(strokes, strokes=tuple(out))
+
+
+# --------------------------------------------------------------------------- refine
+
+
+def _glyph_mask(strokes: Strokes) -> np.ndarray:
+    if strokes.glyph_png is None:
+        raise InputError("the strokes carry no glyph image; refine needs the glyph they came from")
+    mask = decode_glyph(strokes.glyph_png)
+    h, w = strokes.canvas.height_px, strokes.canvas.width_px
+    if mask.shape != (h, w):
+        import cv2
+
+        mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    return mask
+
+
+def _rollout(
+    policy: Policy, strokes: Strokes, recorder=None, guard: bool = True
+) -> tuple[np.ndarray, ...]:
+    """The policy's poses for every stroke. With ``guard``, a stroke whose policy poses cover
+    its share of the glyph worse (territory IoU) than the unrefined poses keeps those."""
+    cfg = policy.card["env"]
+    w = strokes.canvas.width_px
+    glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"])
+    env = CalliEnv(policy.tool, [glyph], max_offset=cfg["max_offset"], dense_iou=cfg["dense_iou"])
+    base = unrefined(strokes, policy.tool, cfg["step_frac"] * w).strokes if guard else None
+    out, n = [], 0
+    for k in range(len(glyph.points)):
+        obs, _ = env.reset(options={"glyph": 0, "stroke": k})
+        done = False
+        while not done:
+            obs, _, done, _, _ = env.step(policy.act(obs))
+            if recorder is not None:
+                x, y, r, th = env.poses[env.i - 1]
+                recorder.set_step("refine_step", n)
+                recorder.strips("refine/footprint", [env.tool.polygon(x, y, r, th, w)])
+                recorder.scalar("refine/r_px", r)
+                n += 1
+        poses = _trim(env.poses.copy(), glyph.dist)
+        if base is not None:
+            mine = env.iou if len(poses) == len(env.poses) else env.replay(0, k, poses)
+            if env.replay(0, k, base[k]) > mine:
+                poses = base[k]
+        out.append(poses)
+    return tuple(out)
+
+
+def _trim(poses: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Drop end poses whose centre is off the ink: they would only add ink outside the glyph."""
+    h, w = dist.shape
+    xi = np.clip(np.round(poses[:, 0]).astype(int), 0, w - 1)
+    yi = np.clip(np.round(poses[:, 1]).astype(int), 0, h - 1)
+    inside = np.flatnonzero(dist[yi, xi] >= 1.0)
+    if len(inside) == 0:
+        return poses
+    lo, hi = int(inside[0]), int(inside[-1]) + 1
+    if hi - lo < 2:
+        return poses
+    return poses[lo:hi]
+
+
+def iou(traj: Trajectory | Strokes, mask: np.ndarray) -> float:
+    """IoU of a rendering (coverage > 0.5) with the glyph mask."""
+    from calli.render import ink
+
+    a = ink(traj) > 0.5
+    union = int((a | mask).sum())
+    return float((a & mask).sum() / union) if union else 1.0
+
+
+def refine(
+    strokes: Strokes,
+    tool: str,
+    *,
+    policy: Policy | None = None,
+    finetune_steps: int = 0,
+    progress: Callable[[int, int, dict], None] | None = None,
+    recorder=None,
+    seed: int = 0,
+    guard: bool = True,
+) -> Trajectory:
+    """Refine coarse strokes for ``tool`` with a trained policy (the shipped one by default).
+
+    ``finetune_steps`` > 0 continues SAC on this glyph alone first, as the paper does; the
+    fine-tuned result is kept only if its IoU with the glyph is higher. ``progress(step,
+    total, scores)`` reports fine-tuning; ``recorder`` (a calli.record.Recorder) receives the
+    tool's footprint at every step. ``guard`` keeps, stroke by stroke, the unrefined poses
+    where the policy's cover the glyph worse (measured on the stroke's share of the glyph).
+    """
+    policy = policy or load_policy(tool)
+    if policy.tool != tool:
+        raise ModelError(f"the policy is for the {policy.tool}, not the {tool}")
+    if not strokes.strokes:
+        raise InputError("there are no strokes to refine")
+    mask = _glyph_mask(strokes)
+    joined = join_false_breaks(strokes, mask)
+    poses = _rollout(policy, joined, recorder, guard)
+    traj = _trajectory(joined, tool, poses, policy)
+    if finetune_steps > 0:
+        tuned = finetune(policy, joined, finetune_steps, progress=progress, seed=seed)
+        cand = _trajectory(joined, tool, _rollout(tuned, joined, guard=guard), tuned)
+        if iou(cand, mask) > iou(traj, mask):
+            traj = replace(
+                cand,
+                provenance=replace(
+                    cand.provenance, weights=f"{policy.path.name}+finetune{finetune_steps}"
+                ),
+            )
+    return traj
+
+
+def finetune(
+    policy: Policy, strokes: Strokes, steps: int, *, progress=None, seed: int = 0
+) -> Policy:
+    """Continue SAC from ``policy`` on one glyph for ``steps`` env steps; a new Policy."""
+    from calli.refine.sac import SACSettings, train_policy
+
+    base = SACSettings(
+        **{
+            k: v
+            for k, v in policy.card["settings"].items()
+            if k in SACSettings.__dataclass_fields__
+        }
+    )
+    settings = replace(
+        base,
+        actor_hidden=tuple(base.actor_hidden),
+        critic_hidden=tuple(base.critic_hidden),
+        total_steps=int(steps),
+        warmup_steps=0,
+        n_envs=4,
+        batch_size=min(base.batch_size, 256),
+        updates_per_step=0.5,
+        eval_every=max(int(steps), 1),
+        eval_strokes=min(20, 4 * len(strokes.strokes)),
+    )
+    with tempfile.TemporaryDirectory(prefix="calli-finetune-") as tmp:
+        path = train_policy(
+            policy.tool, [strokes], settings, seed, tmp, progress=progress, init=policy.path
+        )
+        return replace(load_policy(policy.tool, path), path=policy.path)
+
+
+def _trajectory(strokes: Strokes, tool: str, poses, policy: Policy) -> Trajectory:
+    t = get_tool(tool)
+    return Trajectory(
+        canvas=strokes.canvas,
+        tool=Tool(tool, t.params()),
+        strokes=tuple(np.asarray(p, float) for p in poses),
+        glyph_png=strokes.glyph_png,
+        provenance=Provenance(
+            method=METHOD, weights=policy.path.name, source=strokes.provenance.source
+        ),
+    )
+
+
+def unrefined(strokes: Strokes, tool: str, step_px: float | None = None) -> Trajectory:
+    """The baseline: the coarse strokes written directly with the tool (poses_along)."""
+    t = get_tool(tool)
+    w = strokes.canvas.width_px
+    step = step_px if step_px is not None else 4.0 * w / 256
+    poses = tuple(
+        poses_along(t, sample_stroke(st, step), w) for st in strokes.strokes if st.segments
+    )
+    return Trajectory(
+        canvas=strokes.canvas,
+        tool=Tool(tool, t.params()),
+        strokes=poses,
+        glyph_png=strokes.glyph_png,
+        provenance=Provenance(method="calli.refine.unrefined", source=strokes.provenance.source),
+    )
+
+
+def pen_lifts(traj: Trajectory | Strokes) -> int:
+    """Pen lifts between strokes: one fewer than the strokes (0 for none)."""
+    return max(len(traj.strokes) - 1, 0)

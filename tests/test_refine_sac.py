@@ -1,0 +1,87 @@
+"""SAC on a tiny CalliEnv: it learns a correction the zero action lacks, fast and reproducibly."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("tianshou")
+
+from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph
+from calli.refine.sac import SACSettings, evaluate, make_env, prepare_glyphs, train_policy
+from calli.render import ink
+
+
+def shifted_glyph(shift_px: float = 5.0) -> Strokes:
+    """One straight thick stroke whose coarse centreline lies ``shift_px`` to its left."""
+    c = Canvas(128, 128)
+    true = Stroke((Segment((20.0, 60.0), (64.0, 62.0), (108.0, 64.0), 14.0, 14.0),))
+    mask = ink(Strokes(c, (true,))) > 0.5
+    d = np.array([88.0, 4.0]) / np.hypot(88.0, 4.0)
+    n = np.array([-d[1], d[0]]) * shift_px  # the stroke frame's +across direction
+    seg = true.segments[0]
+    moved = Segment(*(tuple(np.add(p, -n)) for p in (seg.p0, seg.p1, seg.p2)), 14.0, 14.0)
+    return Strokes(c, (Stroke((moved,)),), encode_glyph(mask), Provenance("test"))
+
+
+def tiny_settings(**kw) -> SACSettings:
+    base = {
+        "batch_size": 128,
+        "buffer_size": 20_000,
+        "n_envs": 4,
+        "warmup_steps": 500,
+        "collect_steps": 32,
+        "updates_per_step": 0.5,
+        "actor_lr": 1e-3,
+        "critic_lr": 1e-3,
+        "total_steps": 3000,
+        "eval_every": 10_000,
+        "eval_strokes": 4,
+        "step_frac": 4.0 / 128,
+        "max_offset": 0.06,
+    }
+    base.update(kw)
+    return SACSettings(**base)
+
+
+def test_sac_learns_the_offset(tmp_path):
+    s = tiny_settings()
+    t0 = time.process_time()
+    path = train_policy("brush", [shifted_glyph()], s, seed=1, out_dir=tmp_path)
+    # CPU time, not wall time: a CI runner shared with other jobs must not fail the test.
+    assert time.process_time() - t0 < 30
+    card = json.loads(path.with_suffix(".json").read_text())
+    zero, final = card["scores"][0]["zero_action"], card["scores"][-1]
+    assert final["iou"] > zero["iou"] + 0.05, (zero, final)
+
+
+def test_fixed_seed_is_deterministic(tmp_path):
+    from safetensors.numpy import load_file
+
+    s = tiny_settings(total_steps=800, warmup_steps=200)
+    a = load_file(str(train_policy("fude", [shifted_glyph()], s, seed=3, out_dir=tmp_path / "a")))
+    b = load_file(str(train_policy("fude", [shifted_glyph()], s, seed=3, out_dir=tmp_path / "b")))
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_resume_continues_from_checkpoint(tmp_path):
+    s = tiny_settings(total_steps=700, warmup_steps=200)
+    train_policy("marker", [shifted_glyph()], s, seed=0, out_dir=tmp_path)
+    first = json.loads((tmp_path / "checkpoint.json").read_text())["env_steps"]
+    s2 = tiny_settings(total_steps=1400, warmup_steps=200)
+    path = train_policy("marker", [shifted_glyph()], s2, seed=0, out_dir=tmp_path)
+    card = json.loads(path.with_suffix(".json").read_text())
+    assert first >= 700 and card["env_steps"] >= 1400
+
+
+def test_zero_action_baseline_is_worse_on_shifted_glyph():
+    s = tiny_settings()
+    env = make_env("brush", prepare_glyphs([shifted_glyph()], s), s)
+    zero = evaluate(lambda o: np.zeros(2, np.float32), env, [(0, 0)])
+    left = evaluate(lambda o: np.array([0.0, 5.0 / (0.06 * 128)], np.float32), env, [(0, 0)])
+    assert left["iou"] > zero["iou"] + 0.05
