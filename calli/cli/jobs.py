@@ -99,7 +99,11 @@ def train_refine(
 
         from calli.refine.sac import SACSettings, train_policy, training_glyphs
 
-        settings = SACSettings(**json.loads(_read_text(config))) if config else SACSettings()
+        raw = json.loads(_read_text(config)) if config else {}
+        for key in ("actor_hidden", "critic_hidden"):  # JSON lists → the dataclass's tuples
+            if key in raw:
+                raw[key] = tuple(raw[key])
+        settings = SACSettings(**raw)
         if steps:
             settings = replace(settings, total_steps=steps)
         log(f"decomposing the {manifest} glyphs (cached in {out / 'coarse'}) …")
