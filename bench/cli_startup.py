@@ -1,6 +1,6 @@
 """How long `calli --help` and `calli validate` take, start-up included (median of N runs).
 
-    python bench/cli_startup.py [N]
+python bench/cli_startup.py [N]
 """
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ def timed(args: list[str], n: int) -> float:
     times = []
     for _ in range(n):
         t = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "calli", *args], capture_output=True, check=True, cwd=ROOT)
+        subprocess.run(
+            [sys.executable, "-m", "calli", *args], capture_output=True, check=True, cwd=ROOT
+        )
         times.append(time.perf_counter() - t)
     return statistics.median(times)
 
@@ -26,7 +28,10 @@ def timed(args: list[str], n: int) -> float:
 def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 7
     example = str(ROOT / "formats" / "examples" / "strokes.v1.json")
-    for label, args in [("calli --help", ["--help"]), ("calli validate example", ["validate", example])]:
+    for label, args in [
+        ("calli --help", ["--help"]),
+        ("calli validate example", ["validate", example]),
+    ]:
         print(f"{label:28s} {timed(args, n) * 1000:7.0f} ms (median of {n})")
 
 
