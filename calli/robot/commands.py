@@ -84,6 +84,7 @@ class Command:
     QUEUEABLE: ClassVar[bool] = False
     FMT: ClassVar[str] = "<"
     REPLY_FMT: ClassVar[str | None] = None
+    REPLY_TYPE: ClassVar[type | None] = None  # a record built from the reply's values, or int
 
     @property
     def idempotent(self) -> bool:
@@ -118,12 +119,19 @@ class Command:
 
     @classmethod
     def parse_data(cls, params: bytes) -> Any:
-        """Decode the data of a get-reply."""
-        return _unpack(cls.REPLY_FMT or "<", params, cls.__name__)
+        """Decode the data of a get-reply: a ``REPLY_TYPE`` record, an int, or the raw tuple."""
+        values = _unpack(cls.REPLY_FMT or "<", params, cls.__name__)
+        if cls.REPLY_TYPE is int:
+            return values[0]
+        return cls.REPLY_TYPE(*values) if cls.REPLY_TYPE is not None else values
 
     @classmethod
     def pack_data(cls, value: Any) -> bytes:
         """Encode the data of a get-reply (the inverse of :meth:`parse_data`)."""
+        if cls.REPLY_TYPE is int:
+            value = (value,)
+        elif cls.REPLY_TYPE is not None:
+            value = astuple(value)
         return struct.pack(cls.REPLY_FMT or "<", *value)
 
 
@@ -148,14 +156,7 @@ class GetPose(Command):
     ID: ClassVar[int] = 10
     WRITE: ClassVar[bool] = False
     REPLY_FMT: ClassVar[str] = "<8f"
-
-    @classmethod
-    def parse_data(cls, params: bytes) -> Pose:
-        return Pose(*_unpack(cls.REPLY_FMT, params, "GetPose"))
-
-    @classmethod
-    def pack_data(cls, value: Pose) -> bytes:
-        return struct.pack(cls.REPLY_FMT, *astuple(value))
+    REPLY_TYPE: ClassVar[type] = Pose
 
 
 @dataclass(frozen=True)
@@ -219,14 +220,7 @@ class GetHOMEParams(Command):
     ID: ClassVar[int] = 30
     WRITE: ClassVar[bool] = False
     REPLY_FMT: ClassVar[str] = "<4f"
-
-    @classmethod
-    def parse_data(cls, params: bytes) -> HomeParams:
-        return HomeParams(*_unpack(cls.REPLY_FMT, params, "GetHOMEParams"))
-
-    @classmethod
-    def pack_data(cls, value: HomeParams) -> bytes:
-        return struct.pack(cls.REPLY_FMT, *astuple(value))
+    REPLY_TYPE: ClassVar[type] = HomeParams
 
 
 @dataclass(frozen=True)
@@ -409,14 +403,7 @@ class GetQueuedCmdCurrentIndex(Command):
     ID: ClassVar[int] = 246
     WRITE: ClassVar[bool] = False
     REPLY_FMT: ClassVar[str] = "<Q"
-
-    @classmethod
-    def parse_data(cls, params: bytes) -> int:
-        return _unpack(cls.REPLY_FMT, params, cls.__name__)[0]
-
-    @classmethod
-    def pack_data(cls, value: int) -> bytes:
-        return struct.pack(cls.REPLY_FMT, value)
+    REPLY_TYPE: ClassVar[type] = int
 
 
 @dataclass(frozen=True)
@@ -426,14 +413,7 @@ class GetQueuedCmdLeftSpace(Command):
     ID: ClassVar[int] = 247
     WRITE: ClassVar[bool] = False
     REPLY_FMT: ClassVar[str] = "<I"
-
-    @classmethod
-    def parse_data(cls, params: bytes) -> int:
-        return _unpack(cls.REPLY_FMT, params, cls.__name__)[0]
-
-    @classmethod
-    def pack_data(cls, value: int) -> bytes:
-        return struct.pack(cls.REPLY_FMT, value)
+    REPLY_TYPE: ClassVar[type] = int
 
 
 COMMANDS: tuple[type[Command], ...] = (
