@@ -17,15 +17,9 @@ from calli.formats import Workspace as Limits
 from calli.plan import Drawing, PageStroke, load_drawing
 from calli.robot.client import DobotClient, open_port
 from calli.robot.emulator import DobotEmulator, Faults
-from calli.robot.write import (
-    Journal,
-    Progress,
-    execute,
-    limit_dz,
-    plan_motion,
-    preview_png,
-    width_from_z,
-)
+from calli.robot.execute import Progress, execute
+from calli.robot.journal import Journal
+from calli.robot.write import limit_dz, plan_motion, preview_png, width_from_z
 
 ROOT = Path(__file__).resolve().parent.parent
 GLYPH = ROOT / "calli" / "data" / "examples" / "yong.png"

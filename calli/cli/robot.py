@@ -81,7 +81,9 @@ def write(
             write_atomic(gcode, to_gcode(drawing, settings), inputs=(source,))
             log(f"wrote {gcode} ({len(drawing.strokes)} strokes)")
             return
-        from calli.robot.write import Journal, execute, file_sha256, plan_motion, preview_png
+        from calli.robot.execute import execute
+        from calli.robot.journal import Journal, file_sha256
+        from calli.robot.write import plan_motion, preview_png
 
         plan = plan_motion(drawing, cal)  # raises before any motion if a point is unsafe
         if preview:
@@ -221,7 +223,7 @@ def calibrate_ladder(
             if port is None:
                 raise fail("give --port PORT (or --dry-run)")
             from calli.robot.client import DobotClient, open_port
-            from calli.robot.write import execute
+            from calli.robot.execute import execute
 
             with DobotClient(open_port(port, baud)) as client, _stroke_bars() as progress:
                 execute(plan, client, progress=progress)
