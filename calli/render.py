@@ -164,6 +164,15 @@ def picture(
     return img
 
 
+def record_strokes(rec, obj: Strokes | Trajectory, size: int | None = None) -> None:
+    """Log the canvas after each stroke, coloured by order, on the ``stroke`` timeline."""
+    from dataclasses import replace
+
+    for i in range(len(obj.strokes)):
+        rec.set_step("stroke", i + 1)
+        rec.image("canvas", picture(replace(obj, strokes=obj.strokes[: i + 1]), size, order=True))
+
+
 def png(
     obj: Strokes | Trajectory, size: int | None = None, order: bool = False, overlay: bool = False
 ) -> bytes:

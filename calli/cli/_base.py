@@ -154,20 +154,31 @@ Tool = Annotated[
 ]
 
 
+def _progress(*columns, after=(), transient: bool = True, disable: bool = False):
+    """A rich Progress on stderr: ``columns``, a bar, done/total, then ``after``.
+
+    --quiet hides it, and so does ``disable``.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress
+
+    return Progress(
+        *columns,
+        BarColumn(),
+        MofNCompleteColumn(),
+        *after,
+        console=_console(),
+        transient=transient,
+        disable=state.quiet or disable,
+    )
+
+
 @contextmanager
 def _progress_bar(label: str, total: int):
     """A rich bar on stderr; yields ``step(done, total, scores)``. Silent when total is 0."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.progress import TextColumn
 
-    with Progress(
-        TextColumn(label),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.description}"),
-        console=_console(),
-        transient=True,
-        disable=state.quiet or total <= 0,
-    ) as bar:
+    description = TextColumn("{task.description}")
+    with _progress(TextColumn(label), after=(description,), disable=total <= 0) as bar:
         task = bar.add_task("", total=max(total, 1))
 
         def step(done: int, total_: int, scores: dict | None = None) -> None:

@@ -11,14 +11,13 @@ import typer
 from calli.cli._base import (
     Rerun,
     Tool,
-    _console,
+    _progress,
     _progress_bar,
     _read_text,
     app,
     fail,
     handled,
     log,
-    state,
 )
 
 train_app = typer.Typer(help="Train the shipped models (long jobs: checkpoints and resume).")
@@ -191,16 +190,9 @@ def _bench_model(weights: str | None):
 
 
 def _bench_with_progress(bench_run, methods, set_name, limit):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.progress import TextColumn
 
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        console=_console(),
-        transient=True,
-        disable=state.quiet,
-    ) as bar:
+    with _progress(TextColumn("{task.description}")) as bar:
         tasks: dict[str, int] = {}
 
         def progress(name: str, i: int, n: int) -> None:

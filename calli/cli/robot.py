@@ -14,15 +14,14 @@ from calli.cli._base import (
     Calib,
     In,
     Port,
-    _console,
     _load_calibration,
+    _progress,
     app,
     fail,
     handled,
     log,
     parse_length_mm,
     parse_xy,
-    state,
 )
 
 
@@ -73,11 +72,13 @@ def write(
         if gcode is not None:
             from calli.gcode import GcodeSettings, to_gcode
 
-            settings = GcodeSettings(width_to_z=cal.width_to_z if cal else None)
-            if cal is not None:
-                settings = GcodeSettings(
+            settings = (
+                GcodeSettings(
                     z_up_mm=cal.pen_up_mm, z_down_mm=cal.touch_mm, width_to_z=cal.width_to_z
                 )
+                if cal is not None
+                else GcodeSettings()
+            )
             write_atomic(gcode, to_gcode(drawing, settings), inputs=(source,))
             log(f"wrote {gcode} ({len(drawing.strokes)} strokes)")
             return
@@ -113,15 +114,9 @@ def write(
 @contextmanager
 def _stroke_bars():
     """One progress bar per stroke, on stderr."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.progress import TextColumn
 
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        console=_console(),
-        disable=state.quiet,
-    ) as bars:
+    with _progress(TextColumn("{task.description}"), transient=False) as bars:
         tasks: dict[int, int] = {}
 
         def progress(p) -> None:

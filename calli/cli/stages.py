@@ -13,15 +13,14 @@ from calli.cli._base import (
     Out,
     Rerun,
     Tool,
-    _console,
     _output_kind,
+    _progress,
     _progress_bar,
     app,
     fail,
     handled,
     log,
     parse_length_mm,
-    state,
 )
 
 # --------------------------------------------------------------------------- commands
@@ -99,7 +98,9 @@ def decompose(
             strokes = run(grey, source=source)
             if rerun:
                 _record_decompose(strokes, grey, rerun)
-            write_atomic_json(output, formats.dumps(strokes), inputs)
+            from calli.io import write_atomic
+
+            write_atomic(output, formats.dumps(strokes), inputs=tuple(inputs))
             if output != "-":
                 log(f"wrote {output} ({len(strokes.strokes)} strokes)")
             return
@@ -131,33 +132,13 @@ def decompose(
             raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
 
 
-def write_atomic_json(output: str, text: str, inputs) -> None:
-    from calli.io import write_atomic
-
-    write_atomic(output, text, inputs=tuple(inputs))
-
-
 def _run_with_progress(jobs, method, weights, workers, resume):
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import TextColumn, TimeRemainingColumn
 
     from calli.batch import run_batch
 
-    with Progress(
-        TextColumn("decompose"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        TextColumn("{task.description}"),
-        console=_console(),
-        transient=True,
-        disable=state.quiet,
-    ) as bar:
+    after = (TimeRemainingColumn(), TextColumn("{task.description}"))
+    with _progress(TextColumn("decompose"), after=after) as bar:
         task = bar.add_task("", total=len(jobs))
         return run_batch(
             jobs,
@@ -171,20 +152,14 @@ def _run_with_progress(jobs, method, weights, workers, resume):
 
 def _record_decompose(strokes, grey, path: Path) -> None:
     """The input glyph, then the canvas after each stroke on the ``stroke`` timeline."""
-    from dataclasses import replace
-
     import numpy as np
 
-    from calli import render as r
     from calli.record import Recorder
+    from calli.render import record_strokes
 
     with Recorder(path, "decompose") as rec:
         rec.image("input", (np.asarray(grey) * 255).astype(np.uint8))
-        for i in range(len(strokes.strokes)):
-            rec.set_step("stroke", i + 1)
-            rec.image(
-                "canvas", r.picture(replace(strokes, strokes=strokes.strokes[: i + 1]), order=True)
-            )
+        record_strokes(rec, strokes)
 
 
 @app.command()
@@ -304,17 +279,11 @@ def render(
 
 def _record_render(obj, path: Path, size: int | None) -> None:
     """Log the canvas after each stroke on the ``stroke`` timeline."""
-    from dataclasses import replace
-
-    from calli import render as r
     from calli.record import Recorder
+    from calli.render import record_strokes
 
     with Recorder(path, "render") as rec:
-        for i in range(len(obj.strokes)):
-            rec.set_step("stroke", i + 1)
-            rec.image(
-                "canvas", r.picture(replace(obj, strokes=obj.strokes[: i + 1]), size, order=True)
-            )
+        record_strokes(rec, obj, size)
 
 
 @app.command()
