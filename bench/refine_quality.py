@@ -5,7 +5,9 @@ For every glyph the coarse strokes come from the unsupervised skeleton baseline
 .poses_along, the coarse strokes as they are) and refined by the shipped policy. Both are
 rendered with calli.render.ink and compared with the glyph by IoU (coverage > 0.5 against
 the glyph's ink). Pen lifts are strokes − 1; ms/glyph times refine() alone, after a warm-up.
-"Policy only" is refine(guard=False): no per-stroke fallback to the unrefined poses.
+"Policy only" is refine(guard=False): no per-stroke fallback to the unrefined poses. "Joined,
+unrefined" writes the coarse strokes after refine's false-break repair but without the policy,
+so that the policy's own share of the gain shows.
 
     python bench/refine_quality.py [--n 50] [--set kaiti200] [--json OUT]
     python bench/refine_quality.py --docs docs      # the README images, docs/refine-{tool}.png
@@ -94,7 +96,8 @@ def main() -> None:
     torch.set_num_threads(1)
     from calli.bench.groundtruth import load_set
     from calli.decompose.skeleton import decompose
-    from calli.refine.infer import iou, load_policy, pen_lifts, refine, unrefined
+    from calli.geometry import join_false_breaks
+    from calli.refine.infer import _glyph_mask, iou, load_policy, pen_lifts, refine, unrefined
 
     glyphs = subset(load_set(args.set), args.n)
     coarse = [decompose(g.image) for g in glyphs]
@@ -104,12 +107,13 @@ def main() -> None:
         w = None if args.weights_dir is None else f"{args.weights_dir}/refine-{tool}.safetensors"
         policy = load_policy(tool, w)
         refine(coarse[0], tool, policy=policy)  # warm-up
-        iu, ir, ip, lc, lr, ms = [], [], [], [], [], []
+        iu, ij, ir, ip, lc, lr, ms = [], [], [], [], [], [], []
         for s, m in zip(coarse, masks, strict=True):
             t = time.perf_counter()
             traj = refine(s, tool, policy=policy)
             ms.append(1000 * (time.perf_counter() - t))
             iu.append(iou(unrefined(s, tool), m))
+            ij.append(iou(unrefined(join_false_breaks(s, _glyph_mask(s)), tool), m))
             ir.append(iou(traj, m))
             ip.append(iou(refine(s, tool, policy=policy, guard=False), m))
             lc.append(pen_lifts(s))
@@ -120,6 +124,7 @@ def main() -> None:
                 "tool": tool,
                 "glyphs": len(coarse),
                 "iou_unrefined": float(iu.mean()),
+                "iou_joined_unrefined": float(np.mean(ij)),
                 "iou_refined": float(ir.mean()),
                 "iou_policy_only": float(np.mean(ip)),
                 "glyphs_improved": int((ir > iu).sum()),
@@ -134,13 +139,14 @@ def main() -> None:
         )
     print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from calli.decompose.skeleton\n")
     print(
-        "| tool | IoU unrefined | IoU refined | IoU policy only (no guard) | glyphs improved "
-        "| pen lifts coarse → refined | ms/glyph (max) |"
+        "| tool | IoU unrefined | IoU joined, unrefined | IoU refined | IoU policy only (no guard) "
+        "| glyphs improved | pen lifts coarse → refined | ms/glyph (max) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(
-            f"| {r['tool']} | {r['iou_unrefined']:.3f} | {r['iou_refined']:.3f} | "
+            f"| {r['tool']} | {r['iou_unrefined']:.3f} | {r['iou_joined_unrefined']:.3f} | "
+            f"{r['iou_refined']:.3f} | "
             f"{r['iou_policy_only']:.3f} | "
             f"{r['glyphs_improved']}/{r['glyphs']} | "
             f"{r['pen_lifts_coarse']} → {r['pen_lifts_refined']} | "

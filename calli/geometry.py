@@ -5,6 +5,8 @@ Arrays of segments are (N, 8): x0, y0, x1, y1, x2, y2, w0, w1 (px, full widths).
 
 from __future__ import annotations
 
+from dataclasses import replace as dc_replace
+
 import numpy as np
 
 from calli.formats import Segment, Stroke, Strokes
@@ -146,3 +148,47 @@ def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:
     xs, ys = a[:, [0, 2, 4]], a[:, [1, 3, 5]]
     h = a[:, 6:8].max() / 2
     return (xs.min() - h, ys.min() - h, xs.max() + h, ys.max() + h)
+
+
+#: Longest false break joined, as a fraction of the canvas width.
+MAX_GAP = 0.12
+#: Least cosine between the stroke's end direction, the gap and the next stroke's start.
+MIN_COS = 0.6
+
+
+def _end_dir(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
+    d = xy[-1] - xy[max(0, len(xy) - 1 - span)] if at_end else xy[min(span, len(xy) - 1)] - xy[0]
+    return d / max(float(np.hypot(*d)), 1e-9)
+
+
+def join_false_breaks(strokes: Strokes, mask: np.ndarray) -> Strokes:
+    """Merge consecutive strokes whose gap lies in the ink and whose directions agree."""
+    if len(strokes.strokes) < 2:
+        return strokes
+    import cv2
+
+    dist = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    w = strokes.canvas.width_px
+    out = [strokes.strokes[0]]
+    for nxt in strokes.strokes[1:]:
+        a, b = sample_stroke(out[-1], 1.0), sample_stroke(nxt, 1.0)
+        p, q = a[-1, :2], b[0, :2]
+        gap = q - p
+        n = float(np.hypot(*gap))
+        da, db = _end_dir(a[:, :2], True), _end_dir(b[:, :2], False)
+        if n <= MAX_GAP * w:
+            g = gap / n if n > 1e-6 else da
+            ok_dir = (da @ g) >= MIN_COS and (g @ db) >= MIN_COS if n > 2 else (da @ db) >= MIN_COS
+            t = np.linspace(0, 1, max(2, int(n) + 1))[:, None]
+            line = p + t * gap
+            xi = np.clip(np.round(line[:, 0]).astype(int), 0, mask.shape[1] - 1)
+            yi = np.clip(np.round(line[:, 1]).astype(int), 0, mask.shape[0] - 1)
+            if ok_dir and bool((dist[yi, xi] >= 1.0).all()):
+                bridge = Segment(
+                    tuple(p), tuple((p + q) / 2), tuple(q), float(a[-1, 2]), float(b[0, 2])
+                )
+                segs = out[-1].segments + ((bridge,) if n > 1e-6 else ()) + nxt.segments
+                out[-1] = Stroke(segs)
+                continue
+        out.append(nxt)
+    return dc_replace(strokes, strokes=tuple(out))

@@ -21,8 +21,8 @@ def model():
 
 def test_shipped_weights_load(model):
     assert model.cfg.canvas == 128
-    assert model.weights_id.startswith("decompose-default@")
-    assert (weights_dir() / "decompose-default.json").exists()
+    assert model.weights_id.startswith("decomposer-v1@")
+    assert (weights_dir() / "decomposer-v1.json").exists()
 
 
 def test_glyph_decomposes_into_valid_strokes(model):

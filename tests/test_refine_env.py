@@ -94,3 +94,69 @@ def test_r_is_capped_contour_distance(glyphs):
     x, y, r, _ = env.poses[2]
     assert 0.5 <= r <= env.tool.r_max * 256 + 1e-9
     assert r <= env.g.dist[round(y), round(x)] + 1.5
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_env_ink_is_the_rendered_ink(tool, glyphs):
+    """The reward must score what calli.render will draw: the same poses give the same pixels
+    (a plain 1× fill marks ~5% more ink, which taught policies to write thin)."""
+    from calli.formats import Tool, Trajectory
+    from calli.render import ink
+
+    env = CalliEnv(tool, glyphs)
+    rng = np.random.default_rng(3)
+    for k in range(len(env.glyphs[0].points)):
+        env.reset(options={"glyph": 0, "stroke": k})
+        done = False
+        while not done:
+            _, _, done, _, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        traj = Trajectory(
+            canvas=glyphs[0].canvas,
+            tool=Tool(tool, env.tool.params()),
+            strokes=(env.poses.copy(),),
+            glyph_png=glyphs[0].glyph_png,
+        )
+        drawn = ink(traj) > 0.5
+        window = drawn[env.y0 : env.y0 + env.ink.shape[0], env.x0 : env.x0 + env.ink.shape[1]]
+        assert drawn.sum() == window.sum()  # every stamped pixel lies in the env's window
+        assert np.array_equal(window, env.ink)
+
+
+def test_curvature_is_signed_toward_the_across_axis():
+    """ρ > 0 where the stroke turns toward +δ_across, so a policy can tell a corner's outside."""
+    from calli.refine.env import directions
+
+    xy = np.array([[0.0, 0.0], [4.0, 0.0], [8.0, 0.0], [8.0, 4.0], [8.0, 8.0]])
+    v, rho = directions(xy)
+    assert rho[0] == rho[-1] == 0.0
+    corner = 2
+    across = np.array([-v[1, 1], v[1, 0]])  # the across axis on the way into the corner
+    turn = xy[corner + 1] - xy[corner]
+    assert np.sign(rho[corner]) == np.sign(turn @ across) != 0
+    _, mirrored = directions(xy * [1.0, -1.0])
+    assert mirrored[corner] == pytest.approx(-rho[corner])
+
+
+def test_glyph_scope_scores_the_whole_glyph_in_the_window(glyphs):
+    """With scope="glyph" the other strokes are already written (zero action): a stroke's zero-
+    action episode ends at the window IoU of the whole zero-action glyph."""
+    env = CalliEnv("fude", glyphs, scope="glyph")
+    gi = max(range(len(env.glyphs)), key=lambda i: len(env.glyphs[i].points))
+    g = env.glyphs[gi]
+    assert len(g.points) >= 2
+    count, _ = g.context[env.ctx_key]
+    for k in range(len(g.points)):
+        env.reset(options={"glyph": gi, "stroke": k})
+        start = env.iou
+        done = False
+        while not done:
+            _, _, done, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
+        win = (slice(env.y0, env.y0 + env.G.shape[0]), slice(env.x0, env.x0 + env.G.shape[1]))
+        drawn, glyph = count[win] > 0, g.mask[win]
+        assert info["iou"] == pytest.approx((drawn & glyph).sum() / (drawn | glyph).sum())
+        assert info["iou"] >= start
+
+
+def test_unknown_scope_is_refused(glyphs):
+    with pytest.raises(ValueError, match="scope"):
+        CalliEnv("brush", glyphs, scope="page")

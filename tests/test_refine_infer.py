@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph, loads, to_dict
+from calli.geometry import join_false_breaks
 from calli.refine.env import synthetic_glyphs
 from calli.refine.infer import (
     default_weights,
     iou,
-    join_false_breaks,
     load_policy,
     pen_lifts,
     refine,

@@ -42,6 +42,11 @@ def tiny_settings(**kw) -> SACSettings:
         "eval_strokes": 4,
         "step_frac": 4.0 / 128,
         "max_offset": 0.06,
+        # the plain SAC start: a random actor, uniform warm-up, α = 1, no critic-only phase
+        "zero_init_mean": False,
+        "init_log_sigma": None,
+        "init_log_alpha": 0.0,
+        "actor_delay": 0,
     }
     base.update(kw)
     return SACSettings(**base)
@@ -85,3 +90,16 @@ def test_zero_action_baseline_is_worse_on_shifted_glyph():
     zero = evaluate(lambda o: np.zeros(2, np.float32), env, [(0, 0)])
     left = evaluate(lambda o: np.array([0.0, 5.0 / (0.06 * 128)], np.float32), env, [(0, 0)])
     assert left["iou"] > zero["iou"] + 0.05
+
+
+def test_actor_delay_keeps_the_initial_policy(tmp_path):
+    """While only the critics learn, the zero-initialised actor still writes the coarse points."""
+    from calli.refine.infer import load_policy
+
+    s = tiny_settings(total_steps=1500, zero_init_mean=True, init_log_sigma=-1.6, actor_delay=10**6)
+    policy = load_policy("brush", train_policy("brush", [shifted_glyph()], s, 1, tmp_path))
+    card = policy.card
+    assert card["grad_steps"] > 0
+    obs = np.random.default_rng(0).uniform(-1, 1, (16, 9)).astype(np.float32)
+    assert np.abs(policy.act(obs)).max() == 0.0
+    assert card["scores"][-1]["iou"] == pytest.approx(card["scores"][0]["zero_action"]["iou"])

@@ -8,10 +8,15 @@ most undrawn pixels). Drawing stops when ``coverage`` of the ink is drawn or aft
 ``max_rounds``. A pen-down step whose centreline lies mostly off the ink is taken as a pen-up
 move (our rule, not the paper's: this CPU-trained model rarely lifts its pen, and a jump drawn
 across the paper would count as ink and join two strokes into one). Then the best prefix is
-kept: the number of drawn segments minimising Σ|canvas − target| + (#ink px)·(#strokes)/120,
-the authors' rule. Strokes are pen-down runs; a round that starts within ``JOIN_PX`` of where
+kept: the number of drawn segments minimising Σ|canvas − target| + (#ink px)·(#strokes)/1000.
+The authors divide by 120; with this CPU-trained model that price cut complex glyphs short
+(on 16 of the most complex training glyphs, self-IoU 0.717 at 120, 0.758 at 400, 0.771 at 1000
+and at 3000; the divisor was chosen there, on training images, never on the benchmark).
+Strokes are pen-down runs; a round that starts within ``JOIN_PX`` of where
 the previous stroke ended continues it, and strokes adding fewer than ``PRUNE_PX`` glyph pixels
-of their own are dropped (both ours). They are mapped back to the input's pixels through
+of their own are dropped, and consecutive strokes are joined across a gap that lies in the ink
+when their directions agree (calli.geometry.join_false_breaks, the refine stage's repair; all
+ours). They are mapped back to the input's pixels through
 ``preprocess``. Only the glyphs still drawing go through the model at each step.
 """
 
@@ -29,17 +34,20 @@ from calli.decompose.model import Decomposer, State, paste
 from calli.decompose.raster import bezier_points, rasterise
 from calli.errors import ModelError
 from calli.formats import Provenance, Segment, Stroke, Strokes, encode_glyph
+from calli.geometry import join_false_breaks
 
-DEFAULT_WEIGHTS = "decompose-default.safetensors"
+DEFAULT_WEIGHTS = "decomposer-v1.safetensors"
 SMALL_BATCH = 8  # below this many glyphs, inference runs on one thread
 JOIN_PX = 6.0  # a round starting this close (model px) to the last stroke's end continues it
 SNAP_WIDTHS = True  # take widths from the glyph's distance transform (see _snap_widths)
 PRUNE_PX = 20  # a stroke adding fewer glyph pixels (model px) than this alone is dropped
 STUCK_ROUNDS = 4  # rounds in a row without gain before a glyph is given up
 PREFIX_OFF = False  # keep every step instead of the best prefix (for experiments)
+PREFIX_STROKE_DIV = 1000.0  # a stroke costs (ink px) / this in the prefix rule (authors: 120)
 MIN_GAIN = 0.002  # a round adding less than this share of the ink counts as stuck
 STALL_PX = 1.0  # a step moving less than this (model px) is idle; lift_run idle steps end a round
 OFF_INK_LIFT = 0.5  # a pen-down step with less of its centreline on ink is drawn as a lift
+JOIN_BREAKS = True  # join consecutive strokes across a gap inside the ink (calli.geometry)
 PREP_SIZE = (
     256  # preprocess at 256 then area-average to the model's canvas: soft edges as in training
 )
@@ -187,7 +195,7 @@ def _draw(
             n_strokes[idx] += (down & ~prev_down[idx]).float()
             n_steps[idx] += 1
             cost = ((hard_a > 0.5).float() - tgt).abs().flatten(1).sum(1)
-            cost = cost + n_ink[idx] * n_strokes[idx] / 120  # (A,)
+            cost = cost + n_ink[idx] * n_strokes[idx] / PREFIX_STROKE_DIV  # (A,)
             better = down & ((cost < best_cost[idx]) | PREFIX_OFF)
             best_cost[idx] = torch.where(better, cost, best_cost[idx])
             best_len[idx] = torch.where(better, n_steps[idx], best_len[idx])
@@ -384,14 +392,13 @@ def decompose_batch(
             strokes = _snap_widths(strokes, prep.mask, cfg.canvas)
         strokes = _map_back(strokes, prep, cfg.canvas)
         src = sources[i] if sources else None
-        out.append(
-            Strokes(
-                canvas=prep.canvas,
-                strokes=tuple(strokes),
-                glyph_png=encode_glyph(prep.ink),
-                provenance=Provenance(method="model", weights=wid, source=src),
-            )
+        result = Strokes(
+            canvas=prep.canvas,
+            strokes=tuple(strokes),
+            glyph_png=encode_glyph(prep.ink),
+            provenance=Provenance(method="model", weights=wid, source=src),
         )
+        out.append(join_false_breaks(result, prep.ink) if JOIN_BREAKS else result)
     return out
 
 

@@ -9,8 +9,15 @@ episodes of several hundred steps and γ = 0.9, the terminal IoU reward is disco
 before it reaches the first strokes (0.9^100 ≈ 3e-5), so early strokes learn from shaping
 alone. A stroke has 5–60 points, so with γ = 0.95 the IoU signal reaches every step, episodes
 are many and short (better for a replay buffer mixed over glyphs), and a policy trained on
-strokes generalises to any glyph. The IoU is measured on the stroke's *territory*: the glyph
-pixels closer to this stroke's centreline than to any other coarse stroke's.
+strokes generalises to any glyph. What the IoU measures is the ``scope``:
+
+- ``"territory"``: the stroke's *territory*, the glyph pixels closer to this stroke's
+  centreline than to any other coarse stroke's;
+- ``"glyph"``: the whole glyph inside the stroke's window, with the other strokes already
+  written by the zero action (their ink is computed once per glyph). This is the stroke's
+  marginal share of what the benchmark measures. The territory IoU is not: covering its own
+  pixels that a neighbour inks anyway counts there, so a fude policy that raised held-out
+  territory IoU from 0.884 to 0.892 lowered the glyph IoU from 0.905 to 0.897.
 
 State (9 floats, all in [-1, 1]), the paper's (h, r, l, θ, ρ, δx, δy, vx, vy):
     h      progress along the stroke of the point about to be written, i / (N - 1);
@@ -20,7 +27,9 @@ State (9 floats, all in [-1, 1]), the paper's (h, r, l, θ, ρ, δx, δy, vx, vy
            semi-major axis; the rigid marker: 1);
     θ      last tool angle relative to the stroke direction at the next point, wrapped, / 180°:
            relative, because the footprint's width across the motion depends only on that;
-    ρ      curvature at the next point: sin(turn / 2) of the polyline there, 1 at stroke ends;
+    ρ      curvature at the next point: sin(turn / 2) of the polyline there, signed (positive
+           when the stroke turns toward +δ_across, so that a policy knows which side of a
+           corner is outside), 0 at stroke ends (h tells those);
     δx,δy  the previous action's offset (the raw action, along and across the stroke);
     vx,vy  unit direction of the stroke at the next point, (P_{i+1} - P_{i-1}) normalised.
 
@@ -33,24 +42,28 @@ Rewards, per step t of a T-point stroke (the paper's eq. 1–3, with the sum spl
              R_ada = -sqrt(1/ρ_t) · |1/ρ_t - 1/ρ_{t-1}|, ρ = r / r_cap (the width-smoothness
              term in dimensionless units), and at the ends R_ada = (o_in - o_out) / o_tool,
              o_* counted over the pixels of this step's footprint;
-    IoU      80 · IoU(I', I) on the territory. With ``dense_iou`` (default) it is paid as
+    IoU      80 · IoU(I', I) in the scope. With ``dense_iou`` (default) it is paid as
              80 · (IoU_t - IoU_{t-1}) every step, a potential-based shaping whose undiscounted
              sum is exactly the terminal 80 · IoU; with ``dense_iou=False`` it is paid once, at
              the end, as in the paper.
-IoU here is |I' ∩ T| / (|T| + |I' \\ G|): ink on other strokes' glyph pixels is neither
-rewarded nor penalised, ink outside the glyph is.
+Territory IoU is |I' ∩ T| / (|T| + |I' \\ G|): ink on other strokes' glyph pixels is neither
+rewarded nor penalised, ink outside the glyph is. Glyph IoU is (|O ∩ G| + |I' ∩ G \\ O|) /
+(|O ∪ G| + |I' \\ (G ∪ O)|) over the window, O the other strokes' ink; it starts above 0, so
+the dense increments sum to 80 · (IoU − IoU_0), the terminal reward less a constant per stroke.
 
 r comes from the distance to the glyph contour, the cheap equivalent (cv2.distanceTransform of
 the mask, bilinear) of the authors' pointPolygonTest, capped by the tool. Stamping uses the
-foundation tool models (calli.utensils) and draws, like calli.render, each footprint plus the
-convex hull of consecutive footprints, binary, inside a window around the stroke only.
+foundation tool models (calli.utensils) and draws, exactly as calli.render does, each footprint
+plus the convex hull of consecutive footprints on a 4× supersampled grid, a pixel counting as ink
+when at least half covered, inside a window around the stroke only. (A plain 1× fill marks every
+pixel the polygon touches: 5% more ink than the render, which taught policies to thin strokes.)
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import gymnasium as gym
@@ -62,9 +75,12 @@ from calli.utensils import Fude, Marker, Utensil, get_tool, wrap_deg
 
 ENV_ID = "calli/CalliEnv-v0"
 OBS_DIM = 9
+#: Version of the state's meaning; 2: signed curvature. A policy card records the one it saw.
+OBS_VERSION = 2
 IOU_SCALE = 80.0
 _SHIFT = 4
 _ONE = 1 << _SHIFT
+_SS = 4  # supersampling, as calli.render
 
 
 def action_dim(tool: str | Utensil) -> int:
@@ -100,16 +116,19 @@ def stroke_points(strokes: Strokes, step_px: float, extend: int = 1) -> list[np.
 
 
 def directions(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit directions (N, 2) from P_{i-1} to P_{i+1}, and curvature sin(turn/2) (N,)."""
+    """Unit directions (N, 2) from P_{i-1} to P_{i+1}, and the signed curvature (N,):
+    sin(turn / 2), positive when the stroke turns toward the across-offset axis (−v_y, v_x),
+    0 at the ends."""
     d = np.gradient(xy, axis=0)
     v = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-    rho = np.ones(len(xy))
+    rho = np.zeros(len(xy))
     if len(xy) > 2:
         a, b = xy[1:-1] - xy[:-2], xy[2:] - xy[1:-1]
         cos = (a * b).sum(1) / np.maximum(
             np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9
         )
-        rho[1:-1] = np.sqrt(np.clip((1 - cos) / 2, 0, 1))  # sin(turn / 2)
+        side = np.sign(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])  # b · (−a_y, a_x)
+        rho[1:-1] = side * np.sqrt(np.clip((1 - cos) / 2, 0, 1))
     return v, rho
 
 
@@ -122,6 +141,8 @@ class Glyph:
     points: list[np.ndarray]  # per stroke (N, 2) px
     territory: np.ndarray  # (H, W) int16: index of the nearest stroke on ink, -1 elsewhere
     canvas_w: int
+    # per (tool, max_offset): the zero-action ink of every stroke, for scope="glyph" (see CalliEnv)
+    context: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def from_strokes(cls, strokes: Strokes, step_px: float | None = None, extend: int = 1) -> Glyph:
@@ -196,6 +217,7 @@ class CalliEnv(gym.Env):
         step_px: float | None = None,
         extend: int = 1,
         dense_iou: bool = True,
+        scope: str = "territory",
         n_synthetic: int = 16,
         synthetic_seed: int = 0,
     ) -> None:
@@ -208,11 +230,19 @@ class CalliEnv(gym.Env):
         self.glyphs = [g for g in self.glyphs if g.points]
         if not self.glyphs:
             raise ValueError("no glyph with strokes to train on")
+        if scope not in ("territory", "glyph"):
+            raise ValueError(f"scope is 'territory' or 'glyph', not {scope!r}")
         self.max_offset = max_offset
         self.dense_iou = dense_iou
+        self.scope = scope
+        self.ctx_key = (self.tool.name, max_offset)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (action_dim(self.tool),), np.float32)
         self.poses: np.ndarray = np.zeros((0, 4))
+        if scope == "glyph":  # once per glyph object: the envs of a run share their glyphs
+            for g in self.glyphs:
+                if self.ctx_key not in g.context:
+                    g.context[self.ctx_key] = self._context(g)
 
     # ------------------------------------------------------------------ episode set-up
 
@@ -243,11 +273,21 @@ class CalliEnv(gym.Env):
         y1 = min(int(self.P[:, 1].max() + reach) + 1, h_img)
         self.x0, self.y0 = x0, y0
         self.G = g.mask[y0:y1, x0:x1]
-        self.T = g.territory[y0:y1, x0:x1] == k
-        self.n_target = max(int(self.T.sum()), 1)
+        if self.scope == "glyph" and self.ctx_key in g.context:
+            count, own = g.context[self.ctx_key]
+            others = (count[y0:y1, x0:x1] - own[k]) > 0  # the other strokes' zero-action ink
+            self.T = self.G & ~others  # glyph pixels left for this stroke
+            self.free = ~others  # new ink elsewhere adds nothing to the union
+            self.a0 = int((others & self.G).sum())
+            self.u0 = max(int((others | self.G).sum()), 1)
+        else:
+            self.T = g.territory[y0:y1, x0:x1] == k
+            self.free = np.ones(self.G.shape, bool)
+            self.a0, self.u0 = 0, max(int(self.T.sum()), 1)
         self.ink = np.zeros(self.G.shape, bool)
+        self.ink4 = np.zeros((self.G.shape[0] * _SS, self.G.shape[1] * _SS), np.uint8)
         self.n_hit = 0  # |I' ∩ T|
-        self.n_out = 0  # |I' \ G|
+        self.n_out = 0  # |I' \ G|, where free
         self.i = 0
         self.prev_poly: np.ndarray | None = None
         self.prev_act = np.zeros(self.action_space.shape, np.float32)
@@ -342,7 +382,15 @@ class CalliEnv(gym.Env):
         self, x: float, y: float, size: float, theta: float, r: float, shape: bool = True
     ) -> float:
         """Stamp one pose (footprint + hull with the previous one); returns the shape reward."""
-        poly = self.tool.polygon(x, y, size, theta, self.g.canvas_w) - [self.x0, self.y0]
+        # In window px on the 4× grid, drawn exactly as calli.render draws (pixel centres at
+        # +0.5, the polygon built at the supersampled size: a disc's vertex count depends on it).
+        poly = self.tool.polygon(
+            (x - self.x0) * _SS - 0.5,
+            (y - self.y0) * _SS - 0.5,
+            size * _SS,
+            theta,
+            self.g.canvas_w * _SS,
+        )
         n = len(self.P)
         h = self.i / max(n - 1, 1)
         middle = 0.2 <= h <= 0.8
@@ -362,17 +410,24 @@ class CalliEnv(gym.Env):
                 q, q0 = max(r, 0.5) / self.cap, max(self.r, 0.5) / self.cap
                 reward -= math.sqrt(1 / q) * abs(1 / q - 1 / q0) / n
         else:
-            sl, m = foot
-            if m is not None:
+            sl, m4 = foot
+            if m4 is not None:
+                m = _downsample(m4)
                 o_tool = int(m.sum())
                 o_in = int((m & self.G[sl]).sum())
                 reward += (2 * o_in - o_tool) / max(o_tool, 1) / n
-        sl, m = hull
-        if m is not None:
-            new = m & ~self.ink[sl]
-            self.ink[sl] |= m
+        sl, m4 = hull
+        if m4 is not None:
+            sl4 = (
+                slice(sl[0].start * _SS, sl[0].stop * _SS),
+                slice(sl[1].start * _SS, sl[1].stop * _SS),
+            )
+            np.bitwise_or(self.ink4[sl4], m4, out=self.ink4[sl4])
+            covered = _downsample(self.ink4[sl4])
+            new = covered & ~self.ink[sl]
+            self.ink[sl] |= covered
             self.n_hit += int((new & self.T[sl]).sum())
-            self.n_out += int((new & ~self.G[sl]).sum())
+            self.n_out += int((new & ~self.G[sl] & self.free[sl]).sum())
         if self.i < len(self.poses):
             self.poses[self.i] = (x, y, size, theta)
         self.prev_poly, self.r, self.theta = poly, r, theta
@@ -392,22 +447,50 @@ class CalliEnv(gym.Env):
 
     @property
     def iou(self) -> float:
-        """IoU of this stroke's ink and its territory (ink on other strokes' ink is neutral)."""
-        return self.n_hit / (self.n_target + self.n_out)
+        """Territory scope: IoU of this stroke's ink and its territory (ink on other strokes'
+        glyph pixels is neutral). Glyph scope: the window's IoU of the whole glyph, the other
+        strokes written with the zero action."""
+        return (self.a0 + self.n_hit) / (self.u0 + self.n_out)
+
+    def _context(self, g: Glyph) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Every stroke written with the zero action: the count of strokes inking each pixel
+        (H, W) and each stroke's own ink over its window."""
+        count = np.zeros(g.mask.shape, np.int16)
+        own = []
+        zero = np.zeros(self.action_space.shape, np.float32)
+        for k in range(len(g.points)):
+            self.scope, saved = "territory", self.scope
+            self._start(g, k)
+            self.scope = saved
+            while self.i < len(self.P):
+                self._stamp(*self.place(zero), shape=False)
+            count[self.y0 : self.y0 + self.ink.shape[0], self.x0 : self.x0 + self.ink.shape[1]] += (
+                self.ink
+            )
+            own.append(self.ink.astype(np.int16))
+        return count, own
 
     def _fill(self, poly: np.ndarray) -> tuple[tuple[slice, slice] | None, np.ndarray | None]:
-        """Rasterise a convex polygon (window px) into a mask over its own bounding box."""
+        """Rasterise a convex polygon (4× window px) as calli.render does. Returns the 1× slice
+        of the whole pixels it touches and the 4× mask (0/255) over them."""
         hh, ww = self.G.shape
-        lo = np.floor(poly.min(0)).astype(int)
-        hi = np.ceil(poly.max(0)).astype(int) + 1
+        p4 = poly
+        lo = np.floor(p4.min(0)).astype(int) // _SS
+        hi = -(-(np.ceil(p4.max(0)).astype(int) + 1) // _SS)
         bx0, by0 = max(lo[0], 0), max(lo[1], 0)
         bx1, by1 = min(hi[0], ww), min(hi[1], hh)
         if bx1 <= bx0 or by1 <= by0:
             return None, None
-        buf = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
-        pts = np.round((poly - [bx0, by0]) * _ONE).astype(np.int32)
-        cv2.fillConvexPoly(buf, pts, 1, cv2.LINE_8, _SHIFT)
-        return (slice(by0, by1), slice(bx0, bx1)), buf.astype(bool)
+        buf = np.zeros(((by1 - by0) * _SS, (bx1 - bx0) * _SS), np.uint8)
+        pts = np.round((p4 - [bx0 * _SS, by0 * _SS]) * _ONE).astype(np.int32)
+        cv2.fillConvexPoly(buf, pts, 255, cv2.LINE_8, _SHIFT)
+        return (slice(by0, by1), slice(bx0, bx1)), buf
+
+
+def _downsample(m4: np.ndarray) -> np.ndarray:
+    """Whole pixels at least half covered by a 4× mask (0/255): calli.render.ink > 0.5."""
+    h, w = m4.shape[0] // _SS, m4.shape[1] // _SS
+    return cv2.resize(m4, (w, h), interpolation=cv2.INTER_AREA) >= 128
 
 
 def synthetic_glyphs(n: int, seed: int = 0, size: int = 256) -> list[Strokes]:

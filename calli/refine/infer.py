@@ -2,9 +2,10 @@
 
 The shipped actor is a 9 → 64 → 128 → |a| MLP; it runs here in plain numpy (no torch, no
 tianshou import), a few microseconds per step, so that refining a glyph costs milliseconds.
-Before the policy runs, false breaks are joined: when one stroke ends where the next begins,
-the gap between them lies inside the ink and the directions agree, the two are written as one
-stroke (the paper's Fig. 6 repair). Joining only ever removes pen lifts.
+Before the policy runs, false breaks are joined (calli.geometry.join_false_breaks): when one
+stroke ends where the next begins, the gap between them lies inside the ink and the directions
+agree, the two are written as one stroke (the paper's Fig. 6 repair). Joining only ever removes
+pen lifts.
 """
 
 from __future__ import annotations
@@ -20,22 +21,16 @@ import numpy as np
 from calli.errors import InputError, ModelError
 from calli.formats import (
     Provenance,
-    Segment,
-    Stroke,
     Strokes,
     Tool,
     Trajectory,
     decode_glyph,
 )
-from calli.geometry import sample_stroke
-from calli.refine.env import CalliEnv, Glyph, contour_distance
+from calli.geometry import join_false_breaks, sample_stroke
+from calli.refine.env import OBS_VERSION, CalliEnv, Glyph
 from calli.utensils import get_tool, poses_along
 
 METHOD = "calli.refine.sac"
-#: Longest false break joined, as a fraction of the canvas width.
-MAX_GAP = 0.12
-#: Least cosine between the stroke's end direction, the gap and the next stroke's start.
-MIN_COS = 0.6
 
 
 @dataclass(frozen=True)
@@ -82,48 +77,14 @@ def load_policy(tool: str, weights: str | Path | None = None) -> Policy:
     idx = sorted({int(k[len(pre) :].split(".")[0]) for k in t if k.startswith(pre)})
     hidden = tuple((t[f"{pre}{i}.weight"], t[f"{pre}{i}.bias"]) for i in idx)
     mu = (t["actor.mu.model.0.weight"], t["actor.mu.model.0.bias"])
+    if card.get("obs_version", 1) != OBS_VERSION:
+        raise ModelError(
+            f"{path}: a policy for CalliEnv state v{card.get('obs_version', 1)}; "
+            f"this calli's is v{OBS_VERSION} (retrain it with calli train refine)"
+        )
     if hidden[0][0].shape[1] != card["obs_dim"] or mu[0].shape[0] != card["act_dim"]:
         raise ModelError(f"{path}: the networks do not match the card")
     return Policy(tool, card, path, hidden, mu)
-
-
-# --------------------------------------------------------------------------- false breaks
-
-
-def _end_dir(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
-    d = xy[-1] - xy[max(0, len(xy) - 1 - span)] if at_end else xy[min(span, len(xy) - 1)] - xy[0]
-    return d / max(float(np.hypot(*d)), 1e-9)
-
-
-def join_false_breaks(strokes: Strokes, mask: np.ndarray) -> Strokes:
-    """Merge consecutive strokes whose gap lies in the ink and whose directions agree."""
-    if len(strokes.strokes) < 2:
-        return strokes
-    dist = contour_distance(mask)
-    w = strokes.canvas.width_px
-    out = [strokes.strokes[0]]
-    for nxt in strokes.strokes[1:]:
-        a, b = sample_stroke(out[-1], 1.0), sample_stroke(nxt, 1.0)
-        p, q = a[-1, :2], b[0, :2]
-        gap = q - p
-        n = float(np.hypot(*gap))
-        da, db = _end_dir(a[:, :2], True), _end_dir(b[:, :2], False)
-        if n <= MAX_GAP * w:
-            g = gap / n if n > 1e-6 else da
-            ok_dir = (da @ g) >= MIN_COS and (g @ db) >= MIN_COS if n > 2 else (da @ db) >= MIN_COS
-            t = np.linspace(0, 1, max(2, int(n) + 1))[:, None]
-            line = p + t * gap
-            xi = np.clip(np.round(line[:, 0]).astype(int), 0, mask.shape[1] - 1)
-            yi = np.clip(np.round(line[:, 1]).astype(int), 0, mask.shape[0] - 1)
-            if ok_dir and bool((dist[yi, xi] >= 1.0).all()):
-                bridge = Segment(
-                    tuple(p), tuple((p + q) / 2), tuple(q), float(a[-1, 2]), float(b[0, 2])
-                )
-                segs = out[-1].segments + ((bridge,) if n > 1e-6 else ()) + nxt.segments
-                out[-1] = Stroke(segs)
-                continue
-        out.append(nxt)
-    return replace(strokes, strokes=tuple(out))
 
 
 # --------------------------------------------------------------------------- refine
@@ -149,7 +110,13 @@ def _rollout(
     cfg = policy.card["env"]
     w = strokes.canvas.width_px
     glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"])
-    env = CalliEnv(policy.tool, [glyph], max_offset=cfg["max_offset"], dense_iou=cfg["dense_iou"])
+    env = CalliEnv(
+        policy.tool,
+        [glyph],
+        max_offset=cfg["max_offset"],
+        dense_iou=cfg["dense_iou"],
+        scope=cfg.get("scope", "territory"),
+    )
     base = unrefined(strokes, policy.tool, cfg["step_frac"] * w).strokes if guard else None
     out, n = [], 0
     for k in range(len(glyph.points)):
@@ -255,6 +222,7 @@ def finetune(
         critic_hidden=tuple(base.critic_hidden),
         total_steps=int(steps),
         warmup_steps=0,
+        actor_delay=0,  # the card's critics are trained already
         n_envs=4,
         batch_size=min(base.batch_size, 256),
         updates_per_step=0.5,

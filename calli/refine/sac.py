@@ -11,6 +11,14 @@ fixed α = 0.95 would make the entropy bonus outweigh a shaping reward of order 
 authors' code used τ = 0.005 and a learnt α; we do the same, with the standard target entropy
 −|a| (their +0.98·ln|a| is positive, i.e. asks for more randomness than a uniform action).
 
+The recipe starts from the coarse strokes themselves. The untrained policy is the zero action
+(the mean layer is zeroed) with a small, state-independent σ = 0.2, warm-up collects with that
+policy rather than uniform actions, α starts at e^-3, and for the first 4000 gradient steps only
+the critics learn. Without that, the actor follows an untrained critic's action gradient, which
+is noise: in our runs the deterministic policy's held-out IoU fell from 0.882 to 0.844 within
+20k steps and took 100k steps to climb back. The shipped policies are the best of the
+deterministic evaluations, every 20k steps, on 600 strokes of 50 held-out glyphs.
+
 Files: the actor, both critics and log α go into one safetensors file (no pickles), with a
 JSON card beside it that holds everything needed to rebuild the networks and the env.
 """
@@ -20,13 +28,14 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from calli.formats import Strokes
-from calli.refine.env import OBS_DIM, CalliEnv, Glyph, action_dim
+from calli.refine.env import OBS_DIM, OBS_VERSION, CalliEnv, Glyph, action_dim
 from calli.utensils import get_tool
 
 CARD_FORMAT = "calli.refine.policy"
@@ -52,6 +61,8 @@ class SACSettings:
     """Fixed entropy weight, or None to learn it (the authors' code; the paper's 0.95 is a typo)."""
     alpha_lr: float = 3e-4
     """Adam learning rate of log α when it is learnt."""
+    init_log_alpha: float = -3.0
+    """Starting log α when it is learnt."""
     target_entropy_per_dim: float = -1.0
     """Target entropy per action dimension for the learnt α (−|a| in total by default)."""
     batch_size: int = 1024
@@ -66,11 +77,11 @@ class SACSettings:
     """Env steps collected between two rounds of gradient updates."""
     updates_per_step: float = 0.25
     """Gradient steps per collected env step (the authors' 2 is unaffordable on a CPU core)."""
-    total_steps: int = 200_000
+    total_steps: int = 2_000_000
     """Env steps to train for (a ``max_minutes`` limit may stop earlier)."""
     eval_every: int = 20_000
     """Env steps between deterministic evaluations (and checkpoints)."""
-    eval_strokes: int = 200
+    eval_strokes: int = 600
     """Strokes in the fixed evaluation set."""
     held_out: int = 50
     """Glyphs kept out of training for evaluation (when there are at least 4× as many)."""
@@ -82,9 +93,20 @@ class SACSettings:
     """Points extrapolated past each end of a coarse stroke."""
     dense_iou: bool = True
     """Pay 80·IoU as per-step increments (same undiscounted sum) rather than at the end."""
-    zero_init_mean: bool = False
+    scope: str = "territory"
+    """What the IoU reward measures: the stroke's "territory", or the whole "glyph" in the
+    stroke's window with the other strokes written unrefined (see calli.refine.env)."""
+    zero_init_mean: bool = True
     """Start the actor's mean layer at zero, so the untrained policy is the zero action (the
     coarse point itself): that is already a good refinement, and SAC explores around it."""
+    init_log_sigma: float | None = -1.6
+    """With ``zero_init_mean``: start the actor's σ head at this log σ (state-independent), and
+    warm up with that policy instead of uniform actions, so that exploration starts near the
+    coarse points rather than all over the action box."""
+    actor_delay: int = 4000
+    """Gradient steps at the start in which only the critics (and α) learn. An untrained
+    critic's action gradient is noise, and following it drags a good initial policy (see
+    ``zero_init_mean``) far from the coarse points before the critic knows better."""
     threads: int = 1
     """torch threads (the machine is shared)."""
     env_kwargs: dict = field(default_factory=dict)
@@ -95,6 +117,7 @@ class SACSettings:
             "max_offset": self.max_offset,
             "extend": self.extend,
             "dense_iou": self.dense_iou,
+            "scope": self.scope,
             **self.env_kwargs,
         }
 
@@ -146,9 +169,14 @@ def build_algorithm(tool: str, settings: SACSettings):
         with torch.no_grad():
             for p in actor.mu.parameters():
                 p.zero_()
+            if settings.init_log_sigma is not None:
+                actor.sigma.model[0].weight.zero_()
+                actor.sigma.model[0].bias.fill_(settings.init_log_sigma)
     if settings.alpha is None:
         alpha = AutoAlpha(
-            settings.target_entropy_per_dim * a_dim, 0.0, AdamOptimizerFactory(lr=settings.alpha_lr)
+            settings.target_entropy_per_dim * a_dim,
+            settings.init_log_alpha,
+            AdamOptimizerFactory(lr=settings.alpha_lr),
         )
     else:
         alpha = float(settings.alpha)
@@ -163,6 +191,20 @@ def build_algorithm(tool: str, settings: SACSettings):
         gamma=settings.gamma,
         alpha=alpha,
     )
+
+
+@contextmanager
+def _actor_frozen(algo):
+    """Within: the SAC update computes the actor loss but does not step the actor."""
+    algo.policy_optim.step = lambda *a, **k: None  # instance attribute shadows the method
+    try:
+        yield
+    finally:
+        del algo.policy_optim.step
+
+
+def _local_start(settings: SACSettings) -> bool:
+    return settings.zero_init_mean and settings.init_log_sigma is not None
 
 
 def evaluate(
@@ -265,7 +307,8 @@ def train_policy(
     warm = settings.warmup_steps if init is None or state["env_steps"] else settings.batch_size
     with policy_within_training_step(algo.policy):
         collector.collect(
-            n_step=max(warm, settings.n_envs), random=init is None and not state["env_steps"]
+            n_step=max(warm, settings.n_envs),
+            random=init is None and not state["env_steps"] and not _local_start(settings),
         )
     if not state["env_steps"]:
         state["env_steps"] = max(warm, settings.n_envs)
@@ -281,7 +324,11 @@ def train_policy(
             state["env_steps"] += stats.n_collected_steps
             owed += stats.n_collected_steps * settings.updates_per_step
             while owed >= 1:
-                algo.update(buffer=buffer, sample_size=settings.batch_size)
+                if state["grad_steps"] < settings.actor_delay:
+                    with _actor_frozen(algo):
+                        algo.update(buffer=buffer, sample_size=settings.batch_size)
+                else:
+                    algo.update(buffer=buffer, sample_size=settings.batch_size)
                 state["grad_steps"] += 1
                 owed -= 1
         if state["env_steps"] >= next_eval:
@@ -327,6 +374,7 @@ def _save_all(algo, tool, settings, state, data, out: Path, seconds: float, scor
         "tool": tool,
         "tool_params": get_tool(tool).params(),
         "obs_dim": OBS_DIM,
+        "obs_version": OBS_VERSION,
         "act_dim": action_dim(tool),
         "actor_hidden": list(settings.actor_hidden),
         "env": {**settings.env_config(), "step_frac": settings.step_frac},
