@@ -275,7 +275,7 @@ class CalliEnv(gym.Env):
         self.G = g.mask[y0:y1, x0:x1]
         if self.scope == "glyph" and self.ctx_key in g.context:
             count, own = g.context[self.ctx_key]
-            others = (count[y0:y1, x0:x1] - own[k]) > 0  # the other strokes' zero-action ink
+            others = count[y0:y1, x0:x1] > own[k]  # the other strokes' zero-action ink
             self.T = self.G & ~others  # glyph pixels left for this stroke
             self.free = ~others  # new ink elsewhere adds nothing to the union
             self.a0 = int((others & self.G).sum())
@@ -459,15 +459,13 @@ class CalliEnv(gym.Env):
         own = []
         zero = np.zeros(self.action_space.shape, np.float32)
         for k in range(len(g.points)):
-            self.scope, saved = "territory", self.scope
-            self._start(g, k)
-            self.scope = saved
+            self._start(g, k)  # g has no context yet, so this scores by territory
             while self.i < len(self.P):
                 self._stamp(*self.place(zero), shape=False)
             count[self.y0 : self.y0 + self.ink.shape[0], self.x0 : self.x0 + self.ink.shape[1]] += (
                 self.ink
             )
-            own.append(self.ink.astype(np.int16))
+            own.append(self.ink.copy())
         return count, own
 
     def _fill(self, poly: np.ndarray) -> tuple[tuple[slice, slice] | None, np.ndarray | None]:

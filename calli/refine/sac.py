@@ -95,7 +95,7 @@ class SACSettings:
     """Pay 80·IoU as per-step increments (same undiscounted sum) rather than at the end."""
     scope: str = "territory"
     """What the IoU reward measures: the stroke's "territory", or the whole "glyph" in the
-    stroke's window with the other strokes written unrefined (see calli.refine.env)."""
+    stroke's window with the other strokes written by the zero action (see calli.refine.env)."""
     zero_init_mean: bool = True
     """Start the actor's mean layer at zero, so the untrained policy is the zero action (the
     coarse point itself): that is already a good refinement, and SAC explores around it."""
