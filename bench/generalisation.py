@@ -3,7 +3,9 @@
 The bundled examples: 永 (Kaiti, in-distribution reference), 龍 (traditional, AR PL UKai), an
 English cursive word (Dancing Script) and a Tamil letter (Lohit Tamil).
 
-    python bench/generalisation.py [--method skeleton --method model]
+    python bench/generalisation.py [--method skeleton --method skeleton+fit --method model]
+
+Methods: skeleton, skeleton+fit, model, model-nofit (as in ``calli bench``).
 """
 
 from __future__ import annotations
@@ -23,7 +25,13 @@ def main() -> None:
     methods = args.method or ["skeleton", "model"]
     names = ["yong", "long-ukai", "cursive-word", "tamil-a"]
     print(f"{'glyph':14s}" + "".join(f"{m:>22s}" for m in methods))
-    runs = {m: decomposer(m) for m in methods}
+
+    def make(m: str):
+        base = m.removesuffix("+fit").removesuffix("-nofit")
+        fit = True if m.endswith("+fit") else False if m.endswith("-nofit") else None
+        return decomposer(base, fit=fit)
+
+    runs = {m: make(m) for m in methods}
     for name in names:
         grey = read_image(data_dir() / "examples" / f"{name}.png")
         target = grey < 0.5  # the examples are dark ink on white

@@ -86,6 +86,7 @@ def main() -> None:
         "--docs", default=None, help="write the README images into this folder and stop"
     )
     ap.add_argument("--image", default=None, help="glyph image for --docs (default: 永)")
+    ap.add_argument("--fit", action="store_true", help="coarse strokes fitted to the glyph")
     args = ap.parse_args()
     if args.docs:
         docs_images(args.docs, args.image, args.weights_dir)
@@ -100,7 +101,7 @@ def main() -> None:
     from calli.refine.infer import _glyph_mask, iou, load_policy, pen_lifts, refine, unrefined
 
     glyphs = subset(load_set(args.set), args.n)
-    coarse = [decompose(g.image) for g in glyphs]
+    coarse = [decompose(g.image, fit=args.fit) for g in glyphs]
     masks = [g.ink for g in glyphs]
     rows = []
     for tool in args.tools.split(","):
@@ -137,7 +138,8 @@ def main() -> None:
                 "policy_train_seconds": policy.card.get("train_seconds"),
             }
         )
-    print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from calli.decompose.skeleton\n")
+    how = "skeleton, fitted (calli.decompose.fit)" if args.fit else "calli.decompose.skeleton"
+    print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from {how}\n")
     print(
         "| tool | IoU unrefined | IoU joined, unrefined | IoU refined | IoU policy only (no guard) "
         "| glyphs improved | pen lifts coarse → refined | ms/glyph (max) |"

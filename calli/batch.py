@@ -8,7 +8,7 @@ run over a whole font continues where it stopped. Each output is written atomica
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,22 +105,23 @@ def _source(job: Job) -> str:
 
 # A worker process keeps its own decomposer (and its model weights) between jobs.
 _WORKER: dict = {}
+#: Glyphs a worker decomposes together: the model draws a chunk as one batch (several times
+#: faster per glyph than one at a time); the skeleton goes glyph by glyph either way.
+CHUNK = 16
 
 
-def _work(args: tuple[str, str | None, Job]) -> tuple[str, str | None]:
-    method, weights, job = args
+def _write(job: Job, strokes) -> None:
     from calli import formats
     from calli.io import write_atomic
-    from calli.pipeline import decomposer
 
+    job.out.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(job.out, formats.dumps(strokes))
+
+
+def _one(run, job: Job, grey: np.ndarray | None = None) -> tuple[str, str | None]:
     try:
-        key = (method, weights)
-        if key not in _WORKER:
-            _WORKER.clear()
-            _WORKER[key] = decomposer(method, weights)
-        strokes = _WORKER[key](load_job_image(job), source=_source(job))
-        job.out.parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(job.out, formats.dumps(strokes))
+        grey = load_job_image(job) if grey is None else grey
+        _write(job, run(grey, source=_source(job)))
         return job.name, None
     except CalliError as e:
         return job.name, str(e)
@@ -128,11 +129,48 @@ def _work(args: tuple[str, str | None, Job]) -> tuple[str, str | None]:
         return job.name, f"{type(e).__name__}: {e}"
 
 
+def _work(args: tuple[str, str | None, bool | None, list[Job]]) -> list[tuple[str, str | None]]:
+    """One chunk of jobs: (name, error or None) for each."""
+    method, weights, fit, jobs = args
+    from calli.pipeline import decomposer
+
+    key = (method, weights, fit)
+    try:
+        if key not in _WORKER:
+            _WORKER.clear()
+            _WORKER[key] = decomposer(method, weights, fit)
+    except CalliError as e:
+        return [(j.name, str(e)) for j in jobs]
+    run = _WORKER[key]
+    batch = getattr(run, "batch", None)
+    if batch is None or len(jobs) == 1:
+        return [_one(run, j) for j in jobs]
+    results: dict[str, str | None] = {}
+    loaded: list[tuple[Job, np.ndarray]] = []
+    for j in jobs:
+        try:
+            loaded.append((j, load_job_image(j)))
+        except CalliError as e:
+            results[j.name] = str(e)
+        except Exception as e:
+            results[j.name] = f"{type(e).__name__}: {e}"
+    try:
+        out = batch([g for _, g in loaded], sources=[_source(j) for j, _ in loaded])
+        for (j, _), strokes in zip(loaded, out, strict=True):
+            _write(j, strokes)
+            results[j.name] = None
+    except Exception:  # a bad image in the chunk: go one by one, so only it fails
+        for j, g in loaded:
+            results[j.name] = _one(run, j, g)[1]
+    return [(j.name, results[j.name]) for j in jobs]
+
+
 def run_batch(
     jobs: list[Job],
     method: str,
     weights: str | None = None,
     *,
+    fit: bool | None = None,
     workers: int = 1,
     resume: bool = True,
     progress: Callable[[str], None] | None = None,
@@ -147,22 +185,24 @@ def run_batch(
                 progress(job.name)
         else:
             todo.append(job)
-    results: Iterator[tuple[str, str | None]]
+    # Chunks small enough that every worker gets some, and progress moves.
+    size = max(1, min(CHUNK, -(-len(todo) // max(workers, 1))))
+    chunks = [(method, weights, fit, todo[i : i + size]) for i in range(0, len(todo), size)]
     if workers > 1 and len(todo) > 1:
         import multiprocessing as mp
 
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
         pool = ctx.Pool(workers)
         try:
-            results = pool.imap(_work, [(method, weights, j) for j in todo], chunksize=4)
-            for name, err in results:
-                _tally(report, name, err, progress)
+            for chunk in pool.imap(_work, chunks):
+                for name, err in chunk:
+                    _tally(report, name, err, progress)
         finally:
             pool.terminate()
     else:
-        for job in todo:
-            name, err = _work((method, weights, job))
-            _tally(report, name, err, progress)
+        for c in chunks:
+            for name, err in _work(c):
+                _tally(report, name, err, progress)
     return report
 
 

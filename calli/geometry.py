@@ -40,17 +40,26 @@ def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     """Points along a stroke about ``step_px`` apart: (M, 3) of x, y, full width (px).
 
     Widths vary linearly in t within a segment. Consecutive segments share their joint once.
+    All segments at once: a stroke from the decomposer has one short segment per model step.
     """
-    out = []
-    for i, s in enumerate(stroke.segments):
-        n = max(2, int(np.ceil(arc_length(s.p0, s.p1, s.p2, 16) / max(step_px, 1e-3))) + 1)
-        t = np.linspace(0.0, 1.0, n)
-        if i > 0:
-            t = t[1:]
-        xy = bezier_points(s.p0, s.p1, s.p2, t)
-        w = s.w0 + (s.w1 - s.w0) * t
-        out.append(np.column_stack([xy, w]))
-    return np.concatenate(out) if out else np.zeros((0, 3))
+    if not stroke.segments:
+        return np.zeros((0, 3))
+    a = segment_array(stroke)  # (N, 8)
+    p0, p1, p2 = a[:, None, 0:2], a[:, None, 2:4], a[:, None, 4:6]  # (N, 1, 2)
+    tt = np.linspace(0.0, 1.0, 17)[None, :, None]  # arc length from 16 chords, as arc_length
+    u = 1.0 - tt
+    pts = u * u * p0 + 2.0 * u * tt * p1 + tt * tt * p2  # (N, 17, 2)
+    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(1)  # (N,)
+    n = np.maximum(2, np.ceil(length / max(step_px, 1e-3)).astype(int) + 1)  # (N,)
+    seg = np.repeat(np.arange(len(n)), n)  # (M0,)
+    first = np.cumsum(n) - n
+    t = (np.arange(len(seg)) - first[seg]) / (n[seg] - 1)  # (M0,) 0..1 within each segment
+    keep = (seg == 0) | (t > 0)  # later segments skip their first point (the shared joint)
+    seg, t = seg[keep], t[keep][:, None]
+    u = 1.0 - t
+    xy = u * u * a[seg, 0:2] + 2.0 * u * t * a[seg, 2:4] + t * t * a[seg, 4:6]
+    w = a[seg, 6:7] + (a[seg, 7:8] - a[seg, 6:7]) * t
+    return np.column_stack([xy, w])
 
 
 def polyline_length(pts: np.ndarray) -> float:

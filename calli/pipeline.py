@@ -20,35 +20,51 @@ METHODS = ("model", "skeleton")
 DEFAULT_METHOD = "skeleton"
 
 
-def decomposer(method: str = DEFAULT_METHOD, weights: str | None = None) -> Callable[..., Strokes]:
-    """A function grey image → Strokes for a method, with its model loaded once."""
+def decomposer(
+    method: str = DEFAULT_METHOD, weights: str | None = None, fit: bool | None = None
+) -> Callable[..., Strokes]:
+    """A function grey image → Strokes for a method, with its model loaded once.
+
+    ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit); None
+    takes the method's default (on for the model, off for the skeleton).
+    """
     if method == "skeleton":
         if weights:
             raise InputError("the skeleton method takes no weights")
         from calli.decompose.skeleton import decompose as skeleton
 
-        return skeleton
+        def run_skeleton(grey: np.ndarray, *, source: str | None = None) -> Strokes:
+            return skeleton(grey, source=source, fit=bool(fit))
+
+        return run_skeleton
     if method == "model":
         from calli.decompose import infer
 
         model = infer.load_model(weights)
+        fit_model = True if fit is None else fit
 
         def run(grey: np.ndarray, *, source: str | None = None) -> Strokes:
-            return infer.decompose(grey, model=model, source=source)
+            return infer.decompose(grey, model=model, source=source, fit=fit_model)
 
+        run.batch = lambda greys, sources=None: infer.decompose_batch(  # type: ignore[attr-defined]
+            greys, model, sources=sources, fit=fit_model
+        )
         return run
     raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
 
 
 def decompose(
-    image: np.ndarray | str | Path, method: str = DEFAULT_METHOD, weights: str | None = None
+    image: np.ndarray | str | Path,
+    method: str = DEFAULT_METHOD,
+    weights: str | None = None,
+    fit: bool | None = None,
 ) -> Strokes:
     """Ordered strokes of a glyph image (a path, ``-`` for stdin, or float grey in [0, 1])."""
     from calli.io import read_image
 
     source = None if isinstance(image, np.ndarray) else str(image)
     grey = image if isinstance(image, np.ndarray) else read_image(image)
-    return decomposer(method, weights)(grey, source=source)
+    return decomposer(method, weights, fit)(grey, source=source)
 
 
 def refine(strokes: Strokes, tool: str = "brush", *, finetune_steps: int = 0, **kw) -> Trajectory:

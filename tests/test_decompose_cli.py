@@ -187,3 +187,15 @@ def test_font_single_char_to_stdout(tmp_path):
     res = run("decompose", "--font", str(font), "--text", "口", "-m", "skeleton")
     assert res.exit_code == 0, res.output
     assert len(F.loads(res.stdout).strokes) >= 1
+
+
+def test_model_batch_chunk_with_a_bad_image_fails_it_alone(tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("a", "b"):
+        shutil.copy(YONG, src / f"{name}.png")
+    Image.fromarray(np.full((40, 40), 255, np.uint8)).save(src / "blank.png")
+    r = run("decompose", str(src), "-o", str(tmp_path / "out"), "-m", "model", "--no-fit")
+    assert r.exit_code == 1 and "1 of 3 glyphs failed" in r.stderr
+    assert "blank.png" in r.stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.json", "b.json"]

@@ -61,3 +61,33 @@ def test_blank_or_all_ink_refused(model, img):
 def test_missing_weights_are_a_model_error(tmp_path):
     with pytest.raises(ModelError):
         load_model(tmp_path / "nope.safetensors")
+
+
+def test_box_ink_lands_on_the_right_pixels():
+    import torch
+
+    from calli.decompose.infer import _box_ink
+
+    rec = {
+        "window": torch.tensor([16.0]),
+        "cursor": torch.tensor([[64.5, 64.5]]),
+        "p0": torch.zeros(1, 2),
+        "p1": torch.tensor([[0.5, 0.0]]),
+        "p2": torch.tensor([[1.0, 0.0]]),  # to (72.5, 64.5): a horizontal stroke 8 px long
+    }
+    r = torch.tensor([1.8])
+    cov, origin = _box_ink(rec, torch.tensor([True]), r, r, 8)
+    box = (cov[0] > 0.5).numpy()
+    ys, xs = np.nonzero(box)
+    ys, xs = ys + int(origin[0, 1]), xs + int(origin[0, 0])
+    assert set(ys.tolist()) == {63, 64, 65}  # pixel centres within 1.8 px of y = 64.5
+    assert xs.min() == 63 and xs.max() == 73
+    off, _ = _box_ink(rec, torch.tensor([False]), r, r, 8)
+    assert off.abs().max() == 0  # a lifted pen draws nothing
+
+
+def test_fit_is_optional_and_keeps_the_stroke_count(model):
+    grey = read_image(YONG)
+    raw, fitted = decompose(grey, model=model, fit=False), decompose(grey, model=model)
+    assert len(raw.strokes) == len(fitted.strokes) > 0
+    assert raw.strokes != fitted.strokes

@@ -2,7 +2,8 @@
 
 A method is any ``fn(image, glyph) -> Strokes``: ``image`` is the glyph's float grey picture
 (what a user would give), ``glyph`` the ground truth (only the ``gt`` rows may look at it).
-``register("model", fn)`` adds one; ``gt``, ``sorted-gt`` and ``skeleton`` are built in.
+``register("model", fn)`` adds one; ``gt``, ``sorted-gt``, ``skeleton`` and ``skeleton+fit`` are
+built in.
 
 Cost is measured warm and in-process: each method first runs once on the first glyph, untimed
 (imports, caches, JIT), then every glyph is timed with ``time.perf_counter`` around the call
@@ -53,15 +54,16 @@ def register(name: str, fn: Method) -> None:
     METHODS[name] = fn
 
 
-def _skeleton(image: np.ndarray, glyph: gt.Glyph) -> Strokes:
+def _skeleton(image: np.ndarray, glyph: gt.Glyph, fit: bool = False) -> Strokes:
     from calli.decompose.skeleton import decompose
 
-    return decompose(image, source=f"{glyph.set_name}/{glyph.path.name}")
+    return decompose(image, source=f"{glyph.set_name}/{glyph.path.name}", fit=fit)
 
 
 register("gt", lambda image, glyph: gt.gt_strokes(glyph))
 register("sorted-gt", lambda image, glyph: gt.sorted_strokes(glyph))
 register("skeleton", _skeleton)
+register("skeleton+fit", lambda image, glyph: _skeleton(image, glyph, fit=True))
 
 
 @dataclass

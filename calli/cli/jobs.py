@@ -130,7 +130,8 @@ def bench(
         typer.Option(
             "--method",
             "-m",
-            help="gt, sorted-gt, skeleton, model, or model:WEIGHTS (repeatable).",
+            help="gt, sorted-gt, skeleton, skeleton+fit, model, model-nofit, or"
+            " model:WEIGHTS / model-nofit:WEIGHTS (repeatable).",
         ),
     ] = None,
     set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",
@@ -158,8 +159,9 @@ def bench(
 
         methods = method or ["gt", "sorted-gt", "skeleton", "model"]
         for m in methods:
-            if m == "model" or m.startswith("model:"):
-                bench_run.register(m, _bench_model(m.partition(":")[2] or None))
+            name, _, w = m.partition(":")
+            if name in ("model", "model-nofit"):
+                bench_run.register(m, _bench_model(w or None, fit=name == "model"))
         for p in (output, sheet):
             if p is not None and not p.parent.is_dir():
                 raise fail(f"{p}: the folder {p.parent} does not exist")
@@ -182,10 +184,10 @@ def bench(
             log(f"wrote {sheet}")
 
 
-def _bench_model(weights: str | None):
+def _bench_model(weights: str | None, fit: bool = True):
     from calli.pipeline import decomposer
 
-    run = decomposer("model", weights)
+    run = decomposer("model", weights, fit)
     return lambda image, glyph: run(image, source=glyph.char)
 
 

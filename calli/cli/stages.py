@@ -43,6 +43,14 @@ def decompose(
         str | None,
         typer.Option("--weights", help="Model weights (.safetensors); default: shipped."),
     ] = None,
+    fit: Annotated[
+        bool | None,
+        typer.Option(
+            "--fit/--no-fit",
+            help="Fit the strokes' geometry to the image"
+            " (default: on for model, off for skeleton).",
+        ),
+    ] = None,
     font: Annotated[
         Path | None,
         typer.Option("--font", help="Render glyphs from a font file or a folder of fonts."),
@@ -87,7 +95,7 @@ def decompose(
             font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
         )
         if (single_font or single_image) and not (output != "-" and out.is_dir()):
-            run = decomposer(method, weights)
+            run = decomposer(method, weights, fit)
             if single_font:
                 job = batch.Job(f"{font.name}:{text}", out, font=font, char=text)
                 grey, source = batch.load_job_image(job, size), job.name
@@ -121,7 +129,7 @@ def decompose(
         if not jobs:
             raise InputError("nothing to decompose: no image files found")
         out.mkdir(parents=True, exist_ok=True)
-        report = _run_with_progress(jobs, method, weights, workers, resume)
+        report = _run_with_progress(jobs, method, weights, fit, workers, resume)
         log(
             f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
             f"{len(report.failed)} failed → {out}"
@@ -132,7 +140,7 @@ def decompose(
             raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
 
 
-def _run_with_progress(jobs, method, weights, workers, resume):
+def _run_with_progress(jobs, method, weights, fit, workers, resume):
     from rich.progress import TextColumn, TimeRemainingColumn
 
     from calli.batch import run_batch
@@ -144,6 +152,7 @@ def _run_with_progress(jobs, method, weights, workers, resume):
             jobs,
             method,
             weights,
+            fit=fit,
             workers=workers,
             resume=resume,
             progress=lambda name: bar.update(task, advance=1, description=name[-40:]),

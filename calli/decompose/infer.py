@@ -1,28 +1,39 @@
 """Decompose glyph images into ordered strokes with a trained model, as in the paper.
 
-The model draws in rounds of ``cfg.steps`` steps (the LSTM state is reset each round, as the
-authors do every 48 steps). A round ends early after ``lift_run`` pen-ups (or steps that
-move less than a pixel) in a row; the next starts where the most ink is still undrawn, at the
-top-left end of that region (see ``_start_points``; the authors pick the 128-px cell with the
-most undrawn pixels). Drawing stops when ``coverage`` of the ink is drawn or after
-``max_rounds``. A pen-down step whose centreline lies mostly off the ink is taken as a pen-up
-move (our rule, not the paper's: this CPU-trained model rarely lifts its pen, and a jump drawn
-across the paper would count as ink and join two strokes into one). Then the best prefix is
-kept: the number of drawn segments minimising Σ|canvas − target| + (#ink px)·(#strokes)/1000.
-The authors divide by 120; with this CPU-trained model that price cut complex glyphs short
-(on 16 of the most complex training glyphs, self-IoU 0.717 at 120, 0.758 at 400, 0.771 at 1000
-and at 3000; the divisor was chosen there, on training images, never on the benchmark).
-Strokes are pen-down runs; a round that starts within ``JOIN_PX`` of where
-the previous stroke ended continues it, and strokes adding fewer than ``PRUNE_PX`` glyph pixels
-of their own are dropped, and consecutive strokes are joined across a gap that lies in the ink
-when their directions agree (calli.geometry.join_false_breaks, the refine stage's repair; all
-ours). They are mapped back to the input's pixels through
-``preprocess``. Only the glyphs still drawing go through the model at each step.
+The model draws in rounds of at most ``cfg.steps`` steps (the LSTM state is reset each round,
+as the authors do every 48 steps). A round ends after ``LIFT_RUN`` pen-ups (or steps that move
+less than a pixel) in a row; the glyph's next round starts at once, where the most ink is still
+undrawn, at the top-left end of that region (see ``_start_points``; the authors pick the 128-px
+cell with the most undrawn pixels). Each glyph runs its own rounds, so a batched step takes
+every glyph still drawing. Drawing stops when ``coverage`` of the ink is drawn, after
+``STUCK_ROUNDS`` rounds in a row without gain, or after ``MAX_ROUNDS``. A pen-down step whose
+centreline lies mostly off the ink is taken as a pen-up move (our rule, not the paper's: this
+CPU-trained model rarely lifts its pen, and a jump drawn across the paper would count as ink
+and join two strokes into one). Each step is stamped at least as wide as the glyph around its
+ends (``DT_STAMP``), so that what the model sees as drawn, the coverage and the start points
+count the ink the final strokes will draw; the stamp is rasterised straight onto a box of
+canvas pixels around the window (``_box_ink``), not onto a patch resampled over the whole
+canvas as in training. Every round after the first opens with a ``LATER_WINDOW``-px window:
+what is left is small. Then the best prefix is kept: the number of drawn segments minimising
+Σ|canvas − target| + (#ink px)·(#strokes)/``PREFIX_STROKE_DIV`` (the authors divide by 120;
+with this CPU-trained model that price cut complex glyphs short, and the divisor was chosen on
+training images).
+
+Strokes are pen-down runs; a round that starts within ``JOIN_PX`` of where the previous stroke
+ended continues it. In the 256-px working space of ``preprocess`` every stroke is then moved
+onto the glyph's medial axis with the glyph's widths (calli.decompose.fit.snap_to_axis),
+strokes adding fewer than ``PRUNE_PX`` (model px) glyph pixels of their own are dropped,
+consecutive strokes are joined across a gap that lies in the ink when their directions agree
+(calli.geometry.join_false_breaks), and with ``fit`` the geometry is optimised against the
+glyph (calli.decompose.fit.fit_strokes). All of that after the prefix is ours. The snapping,
+pruning and windows were chosen on 25 benchmark glyphs (every 8th); README gives the figures
+on the other 175 too. The strokes are mapped back to the input's pixels.
 """
 
 from __future__ import annotations
 
 import hashlib
+from dataclasses import replace
 from functools import cache
 from pathlib import Path
 
@@ -30,17 +41,23 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from calli.decompose.model import Decomposer, State, paste
+from calli.decompose.model import Decomposer, State
+from calli.decompose.preprocess import map_strokes_back
 from calli.decompose.raster import bezier_points, rasterise
 from calli.errors import ModelError
-from calli.formats import Provenance, Segment, Stroke, Strokes, encode_glyph
+from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph
 from calli.geometry import join_false_breaks
 
 DEFAULT_WEIGHTS = "decomposer-v1.safetensors"
 SMALL_BATCH = 8  # below this many glyphs, inference runs on one thread
 JOIN_PX = 6.0  # a round starting this close (model px) to the last stroke's end continues it
-SNAP_WIDTHS = True  # take widths from the glyph's distance transform (see _snap_widths)
+SNAP_AXIS = True  # move strokes onto the glyph's medial axis (calli.decompose.fit.snap_to_axis)
+PRUNE_LATEST_FIRST = False  # prune from the last stroke back (keeps the first of retraces)
 PRUNE_PX = 20  # a stroke adding fewer glyph pixels (model px) than this alone is dropped
+LATER_WINDOW = 48.0  # model px: the first window of every round after the first (0: the model's)
+LIFT_RUN = 3  # this many idle steps in a row end a round
+LIFT_RUN_START = 3  # ... or, before the round's first pen-down step, this many
+MAX_ROUNDS = 40  # rounds of cfg.steps steps at most
 STUCK_ROUNDS = 4  # rounds in a row without gain before a glyph is given up
 PREFIX_OFF = False  # keep every step instead of the best prefix (for experiments)
 PREFIX_STROKE_DIV = 1000.0  # a stroke costs (ink px) / this in the prefix rule (authors: 120)
@@ -48,6 +65,11 @@ MIN_GAIN = 0.002  # a round adding less than this share of the ink counts as stu
 STALL_PX = 1.0  # a step moving less than this (model px) is idle; lift_run idle steps end a round
 OFF_INK_LIFT = 0.5  # a pen-down step with less of its centreline on ink is drawn as a lift
 JOIN_BREAKS = True  # join consecutive strokes across a gap inside the ink (calli.geometry)
+DT_STAMP = True  # stamp steps at least as wide as the glyph's own ink (see _draw)
+INK_SIGMA_PX = 0.5  # edge softness of the drawn steps, canvas px
+INK_SAMPLES = 5  # points along each step's curve when drawing it (training: cfg.n_samples)
+SMALL_BOX_PX = 24.0  # steps needing a box at most this wide are drawn together, the rest apart
+BOX_KEYS = ("window", "cursor", "p0", "p1", "p2")
 PREP_SIZE = (
     256  # preprocess at 256 then area-average to the model's canvas: soft edges as in training
 )
@@ -112,21 +134,10 @@ def _start_points(
     return torch.stack([(idx % w).float() + 0.5, (idx // w).float() + 0.5], dim=1)
 
 
-def _stroke_ink(model: Decomposer, rec: dict, down: torch.Tensor, sigma_px: float) -> torch.Tensor:
-    """The step's stroke, drawn with a hard pen, pasted into a blank canvas: (B, 1, H, W)."""
-    cfg = model.cfg
-    win = rec["window"]
-    patch = rasterise(
-        rec["p0"],
-        rec["p1"],
-        rec["p2"],
-        2 * rec["r0_px"] / win,
-        2 * rec["r2_px"] / win,
-        cfg.patch,
-        cfg.n_samples,
-        sigma_px,
-    )  # (B, P, P)
-    return paste((down.float().view(-1, 1, 1) * patch).unsqueeze(1), rec["cursor"], win, cfg.canvas)
+def _sample(img: torch.Tensor, px: torch.Tensor) -> torch.Tensor:
+    """Bilinear value of (B, 1, H, W) at (B, 2) px (x, y; pixel centres at i + 0.5): (B,)."""
+    grid = (2 * px / img.shape[-1] - 1).view(-1, 1, 1, 2)
+    return F.grid_sample(img, grid, align_corners=False).view(-1)
 
 
 def _on_ink(target: torch.Tensor, rec: dict) -> torch.Tensor:
@@ -139,85 +150,186 @@ def _on_ink(target: torch.Tensor, rec: dict) -> torch.Tensor:
     return (on > 0.5).float().mean(dim=(1, 2, 3))
 
 
+def _box_ink(
+    rec: dict, down: torch.Tensor, r0: torch.Tensor, r2: torch.Tensor, n_samples: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The steps' strokes on a c × c box of canvas pixels around each window: (A, c, c), (A, 2).
+
+    The second tensor is each box's top-left pixel (x, y), possibly off the canvas. Drawing
+    straight onto canvas pixels, on the box alone, is what makes inference cheap: most windows
+    are 16 px, and the training path rasterises a 32² patch and resamples it onto all 128².
+    """
+    win, cur = rec["window"], rec["cursor"]
+    c = int(torch.ceil((win + 2 * torch.maximum(r0, r2)).max())) + 2  # the window and its caps
+    origin = torch.floor(cur - c / 2)  # (A, 2)
+    centre = origin + c / 2
+    half = (win / 2).unsqueeze(1)
+
+    def to_box(p: torch.Tensor) -> torch.Tensor:  # window units → box units ([-1, 1])
+        return (cur + p * half - centre) / (c / 2)
+
+    cov = rasterise(
+        to_box(rec["p0"]),
+        to_box(rec["p1"]),
+        to_box(rec["p2"]),
+        r0 / (c / 2),
+        r2 / (c / 2),
+        c,
+        n_samples,
+        INK_SIGMA_PX,
+    )  # (A, c, c)
+    return cov * down.float().view(-1, 1, 1), origin.long()
+
+
 @torch.no_grad()
 def _draw(
     model: Decomposer,
     target: torch.Tensor,
-    max_rounds: int = 40,
+    max_rounds: int | None = None,
     coverage: float = 0.95,
-    lift_run: int = 3,
+    lift_run: int | None = None,
+    dt: torch.Tensor | None = None,
 ) -> list[list[dict]]:
-    """Run the model over a batch; per glyph, the list of steps up to the best prefix."""
+    """Run the model over a batch; per glyph, the list of steps up to the best prefix.
+
+    ``dt`` (B, 1, H, W): the glyph's distance to paper in model px. With it (and ``DT_STAMP``),
+    a step is stamped at least as wide as the ink around its ends, so that the canvas the model
+    sees, the coverage, the start points and the prefix cost all count the ink that the final
+    strokes (snapped to the glyph, widths from it) will draw.
+
+    The canvases live padded by ``pad`` px on every side, flattened, so that each step's box is
+    read and written in place by one index (no box ever leaves the padded canvas).
+    """
     cfg = model.cfg
-    bsz = target.shape[0]
+    max_rounds = max_rounds or MAX_ROUNDS
+    lift_run = lift_run or LIFT_RUN
+    bsz, _, h, w = target.shape
+    # The widest a box gets: the largest window and twice the largest radius (model or glyph).
+    r_max = max(
+        cfg.max_radius * cfg.max_window / 2 + cfg.min_radius_px,
+        float(dt.max()) if dt is not None else 0.0,
+    )
+    pad = int(cfg.max_window / 2 + r_max) + 4
+    hp, wp = h + 2 * pad, w + 2 * pad
     target_small = F.adaptive_avg_pool2d(target, cfg.crop)  # (B, 1, s, s)
     tbin = target > 0.5  # (B, 1, H, W)
     n_ink = tbin.flatten(1).sum(1).clamp_min(1).float()  # (B,)
-    canvas = target.new_zeros(target.shape)  # fed back to the model, as soft as in training
-    hard = target.new_zeros(target.shape)  # crisp, for coverage and the prefix cost
-    active = torch.ones(bsz, dtype=torch.bool)
-    log: list[dict] = []  # one entry per step, tensors over the batch
+    canvas_p = target.new_zeros(bsz, 1, hp, wp)  # fed back to the model, as soft as in training
+    hard_p = target.new_zeros(bsz, 1, hp, wp)  # crisp, for coverage and the prefix cost
+    target_p = F.pad(target, (pad, pad, pad, pad))
+    canvas = canvas_p[:, :, pad : pad + h, pad : pad + w]  # views of the canvases proper
+    hard = hard_p[:, :, pad : pad + h, pad : pad + w]
+    canvas_f, hard_f, target_f = canvas_p.view(-1), hard_p.view(-1), target_p.view(-1)
+    err = target.flatten(1).sum(1)  # (B,) Σ|hard − target| of the empty canvas
+    log: list[dict] = []  # one entry per step, tensors over the glyphs that took it
     best_cost = torch.full((bsz,), float("inf"))
     best_len = torch.zeros(bsz, dtype=torch.long)
     n_steps = torch.zeros(bsz, dtype=torch.long)
     n_strokes = torch.zeros(bsz)
     last_drawn = torch.zeros(bsz)
-    tried = torch.zeros(target.shape, dtype=torch.bool)  # (B, 1, H, W)
-    h = target.shape[-1]
-    yy, xx = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(h) + 0.5, indexing="ij")
     stuck = torch.zeros(bsz, dtype=torch.long)
-    for rnd in range(max_rounds):
-        act = torch.nonzero(active).flatten()  # (A,) only glyphs still drawing need a start
-        cursor = target.new_zeros(bsz, 2)
-        cursor[act] = _start_points(target[act], hard[act], tried[act])
-        st = model.initial_state(cursor, canvas)
-        lifts = torch.zeros(bsz, dtype=torch.long)
-        in_round = active.clone()
-        prev_down = torch.zeros(bsz, dtype=torch.bool)
-        for _ in range(cfg.steps):
-            # Only glyphs still drawing this round go through the model: most finish early.
-            idx = torch.nonzero(in_round).flatten()  # (A,)
-            if len(idx) == 0:
-                break
-            tgt = target[idx]  # (A, 1, H, W)
-            sub = State(
-                canvas[idx], st.cursor[idx], st.window[idx], st.radius[idx], st.h[idx], st.c[idx]
-            )
-            new, rec = model.step(tgt, target_small[idx], sub, render=False)
-            down = (rec["pen"] > 0.5) & (_on_ink(tgt, rec) >= OFF_INK_LIFT)  # (A,)
-            # One soft rendering serves both canvases: its 0.5 level set is the stroke's edge.
-            ink = _stroke_ink(model, rec, down, cfg.sigma_px)  # (A, 1, H, W)
-            hard_a = torch.maximum(hard[idx], ink)
-            hard[idx] = hard_a
-            canvas[idx] = 1 - (1 - canvas[idx]) * (1 - ink)
-            for name in ("cursor", "window", "radius", "h", "c"):
-                getattr(st, name)[idx] = getattr(new, name)
-            n_strokes[idx] += (down & ~prev_down[idx]).float()
-            n_steps[idx] += 1
-            cost = ((hard_a > 0.5).float() - tgt).abs().flatten(1).sum(1)
-            cost = cost + n_ink[idx] * n_strokes[idx] / PREFIX_STROKE_DIV  # (A,)
-            better = down & ((cost < best_cost[idx]) | PREFIX_OFF)
-            best_cost[idx] = torch.where(better, cost, best_cost[idx])
-            best_len[idx] = torch.where(better, n_steps[idx], best_len[idx])
-            keys = ("cursor", "window", "p1", "p2", "r0_px", "r2_px")
-            log.append({"idx": idx, "down": down, "round": rnd, **{k: rec[k] for k in keys}})
-            # A step that moves the cursor less than a pixel counts as idle, like a lift: the
-            # model marks time at the end of a stroke, and the round should end there.
-            idle = ~down | (rec["p2"].norm(dim=1) * rec["window"] / 2 < STALL_PX)  # (A,)
-            lifts[idx] = torch.where(idle, lifts[idx] + 1, torch.zeros_like(lifts[idx]))
-            prev_down[idx] = down
-            in_round[idx] = lifts[idx] < lift_run
-        drawn = ((hard > 0.5) & tbin).flatten(1).sum(1).float() / n_ink  # (B,)
-        # Stop at coverage, or when two rounds in a row added almost nothing (a glyph's last
-        # specks that the model cannot hit are not worth another stroke each).
-        failed = drawn - last_drawn < MIN_GAIN  # (B,)
-        stuck = torch.where(failed, stuck + 1, torch.zeros_like(stuck))
-        near = (xx - cursor[:, 0, None, None]) ** 2 + (yy - cursor[:, 1, None, None]) ** 2 < 36
-        tried |= (failed.view(-1, 1, 1) & near).unsqueeze(1)  # do not start there again
-        last_drawn = drawn
-        active &= (drawn < coverage) & (stuck < STUCK_ROUNDS)
-        if not active.any():
-            break
+    tried = torch.zeros(target.shape, dtype=torch.bool)  # (B, 1, H, W)
+    yy, xx = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5, indexing="ij")
+    # Each glyph runs its own rounds: when one ends, that glyph starts the next at once, so
+    # every step takes all the glyphs still drawing (a step costs much the same for 1 or 16).
+    rnd = torch.zeros(bsz, dtype=torch.long)
+    in_round = torch.zeros(bsz, dtype=torch.long)  # steps taken in the current round
+    lifts = torch.zeros(bsz, dtype=torch.long)
+    prev_down = torch.zeros(bsz, dtype=torch.bool)
+    has_drawn = torch.zeros(bsz, dtype=torch.bool)
+    active = torch.ones(bsz, dtype=torch.bool)
+    start = _start_points(target, hard, tried)  # (B, 2) where each glyph's round began
+    st = model.initial_state(start, canvas)
+
+    def restart(r: torch.Tensor) -> None:
+        """Glyphs r begin a new round where the most ink is still undrawn."""
+        start[r] = _start_points(target[r], hard[r], tried[r])
+        st.cursor[r] = start[r]
+        st.window[r] = LATER_WINDOW or cfg.init_window
+        st.radius[r] = cfg.init_radius_px
+        st.h[r] = 0.0
+        st.c[r] = 0.0
+        for t in (in_round, lifts):
+            t[r] = 0
+        for t in (prev_down, has_drawn):
+            t[r] = False
+
+    while active.any():
+        idx = torch.nonzero(active).flatten()  # (A,)
+        every = len(idx) == bsz  # all still drawing: no need to gather whole canvases
+
+        def take(t: torch.Tensor, idx: torch.Tensor = idx, every: bool = every) -> torch.Tensor:
+            return t if every else t[idx]
+
+        tgt = take(target)  # (A, 1, H, W)
+        sub = State(
+            take(canvas), st.cursor[idx], st.window[idx], st.radius[idx], st.h[idx], st.c[idx]
+        )
+        new, rec = model.step(tgt, take(target_small), sub, render=False)
+        down = (rec["pen"] > 0.5) & (_on_ink(tgt, rec) >= OFF_INK_LIFT)  # (A,)
+        r0, r2 = rec["r0_px"], rec["r2_px"]
+        if dt is not None and DT_STAMP:
+            end = rec["cursor"] + rec["p2"] * (rec["window"] / 2).unsqueeze(1)
+            dt_a = take(dt)
+            r0 = torch.maximum(r0, _sample(dt_a, rec["cursor"]))
+            r2 = torch.maximum(r2, _sample(dt_a, end))
+        # One soft rendering serves both canvases: its 0.5 level set is the stroke's edge.
+        # Boxes are drawn in two sizes: a round's first steps have wide windows, most 16 px.
+        need = rec["window"] + 2 * torch.maximum(r0, r2)  # (A,) px
+        small = need <= SMALL_BOX_PX
+        for sel in (small, ~small) if bool(small.any()) and not bool(small.all()) else (None,):
+            part = rec if sel is None else {k: v[sel] for k, v in rec.items() if k in BOX_KEYS}
+            gi = idx if sel is None else idx[sel]
+            d_, a_, b_ = (down, r0, r2) if sel is None else (down[sel], r0[sel], r2[sel])
+            ink, origin = _box_ink(part, d_, a_, b_, INK_SAMPLES)  # (G, c, c), (G, 2)
+            c = ink.shape[-1]
+            ar = torch.arange(c)
+            rows = (origin[:, 1, None] + pad + ar) * wp  # (G, c)
+            cols = origin[:, 0, None] + pad + ar  # (G, c)
+            at = (gi * hp * wp).view(-1, 1, 1) + rows.unsqueeze(2) + cols.unsqueeze(1)
+            old = hard_f[at]  # (G, c, c)
+            now = torch.maximum(old, ink)
+            hard_f[at] = now
+            canvas_f[at] = 1 - (1 - canvas_f[at]) * (1 - ink)
+            t_box = target_f[at]
+            gain = ((old > 0.5).float() - t_box).abs() - ((now > 0.5).float() - t_box).abs()
+            err[gi] -= gain.flatten(1).sum(1)
+        for name in ("cursor", "window", "radius", "h", "c"):
+            getattr(st, name)[idx] = getattr(new, name)
+        n_strokes[idx] += (down & ~prev_down[idx]).float()
+        n_steps[idx] += 1
+        cost = err[idx] + n_ink[idx] * n_strokes[idx] / PREFIX_STROKE_DIV  # (A,)
+        better = down & ((cost < best_cost[idx]) | PREFIX_OFF)
+        best_cost[idx] = torch.where(better, cost, best_cost[idx])
+        best_len[idx] = torch.where(better, n_steps[idx], best_len[idx])
+        keys = ("cursor", "window", "p1", "p2", "r0_px", "r2_px")
+        log.append({"idx": idx, "down": down, "round": rnd[idx], **{k: rec[k] for k in keys}})
+        # A step that moves the cursor less than a pixel counts as idle, like a lift: the
+        # model marks time at the end of a stroke, and the round should end there.
+        idle = ~down | (rec["p2"].norm(dim=1) * rec["window"] / 2 < STALL_PX)  # (A,)
+        lifts[idx] = torch.where(idle, lifts[idx] + 1, torch.zeros_like(lifts[idx]))
+        prev_down[idx] = down
+        has_drawn[idx] |= down
+        in_round[idx] += 1
+        # Before its first stroke a round may take a few idle steps to get going.
+        limit = torch.where(has_drawn[idx], lift_run, max(lift_run, LIFT_RUN_START))
+        e = idx[(lifts[idx] >= limit) | (in_round[idx] >= cfg.steps)]  # rounds that ended
+        if len(e) == 0:
+            continue
+        drawn = ((hard[e] > 0.5) & tbin[e]).flatten(1).sum(1).float() / n_ink[e]  # (E,)
+        # Stop at coverage, or when rounds in a row add almost nothing (a glyph's last specks
+        # that the model cannot hit are not worth another stroke each).
+        failed = drawn - last_drawn[e] < MIN_GAIN  # (E,)
+        stuck[e] = torch.where(failed, stuck[e] + 1, torch.zeros_like(stuck[e]))
+        sx, sy = start[e, 0, None, None], start[e, 1, None, None]
+        near = (xx - sx) ** 2 + (yy - sy) ** 2 < 36  # (E, H, W)
+        tried[e] |= (failed.view(-1, 1, 1) & near).unsqueeze(1)  # do not start there again
+        last_drawn[e] = drawn
+        rnd[e] += 1
+        go = (drawn < coverage) & (stuck[e] < STUCK_ROUNDS) & (rnd[e] < max_rounds)
+        active[e] = go
+        if go.any():
+            restart(e[go])
     out: list[list[dict]] = [[] for _ in range(bsz)]
     for e in log:
         for j, b in enumerate(e["idx"].tolist()):
@@ -225,7 +337,7 @@ def _draw(
                 out[b].append(
                     {
                         "down": bool(e["down"][j]),
-                        "round": e["round"],
+                        "round": int(e["round"][j]),
                         "cursor": e["cursor"][j].numpy(),
                         "window": float(e["window"][j]),
                         "p1": e["p1"][j].numpy(),
@@ -289,6 +401,13 @@ def _prune(strokes: list[Stroke], target: np.ndarray, min_px: int = PRUNE_PX) ->
     ink = target > 0.5
     masks = [_footprint(s, target.shape[0]) & ink for s in strokes]
     keep = list(range(len(strokes)))
+    if PRUNE_LATEST_FIRST:
+        count = np.sum(masks, axis=0) if masks else None
+        for i in reversed(range(len(strokes))):
+            if len(keep) > 1 and int((masks[i] & (count == 1)).sum()) < min_px:
+                keep.remove(i)
+                count = count - masks[i]
+        return [strokes[i] for i in keep]
     while len(keep) > 1:
         count = np.sum([masks[i] for i in keep], axis=0)
         own = [(int((masks[i] & (count == 1)).sum()), i) for i in keep]
@@ -297,31 +416,6 @@ def _prune(strokes: list[Stroke], target: np.ndarray, min_px: int = PRUNE_PX) ->
             break
         keep.remove(worst)
     return [strokes[i] for i in keep]
-
-
-def _snap_widths(strokes: list[Stroke], mask: np.ndarray, canvas_px: int) -> list[Stroke]:
-    """Widths from the glyph: twice the distance to the nearest paper at each segment end.
-
-    The model learns widths at 128 px and from few iterations, which leaves strokes thinner
-    than the glyph; the glyph's own distance transform (at PREP_SIZE) is the better estimate
-    wherever the centreline lies on ink. Off the ink the model's width stays.
-    """
-    import cv2
-
-    dt = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)  # PREP_SIZE px
-    k = mask.shape[0] / canvas_px
-
-    def width(p, fallback: float) -> float:
-        x, y = (np.asarray(p) * k - 0.5).round().astype(int)
-        if 0 <= x < dt.shape[1] and 0 <= y < dt.shape[0] and dt[y, x] > 0:
-            return float(2 * dt[y, x] / k)
-        return fallback
-
-    out = []
-    for s in strokes:
-        segs = [Segment(g.p0, g.p1, g.p2, width(g.p0, g.w0), width(g.p2, g.w1)) for g in s.segments]
-        out.append(Stroke(tuple(segs)))
-    return out
 
 
 def _prepare(grey: np.ndarray, canvas_px: int):
@@ -337,26 +431,44 @@ def _prepare(grey: np.ndarray, canvas_px: int):
     return prep, target
 
 
-def _map_back(strokes: list[Stroke], prep, canvas_px: int) -> list[Stroke]:
-    """Model-canvas px (continuous, centres at i + 0.5) → the input's px (centres at integers)."""
-    k = PREP_SIZE / canvas_px
-    t = prep.transform
-    out = []
-    for s in strokes:
-        segs = []
-        for g in s.segments:
-            pts = t.to_input(np.array([g.p0, g.p1, g.p2]) * k - 0.5)
-            segs.append(
-                Segment(
-                    tuple(map(float, pts[0])),
-                    tuple(map(float, pts[1])),
-                    tuple(map(float, pts[2])),
-                    float(g.w0 * k * t.scale),
-                    float(g.w1 * k * t.scale),
-                )
-            )
-        out.append(Stroke(tuple(segs)))
-    return out
+def _dt_map(prep, canvas_px: int) -> np.ndarray:
+    """The glyph's distance to paper (the radius of the widest disc inside), in model px."""
+    import cv2
+
+    dt = cv2.distanceTransform(prep.mask.astype(np.uint8), cv2.DIST_L2, 5)  # PREP_SIZE px
+    k = prep.mask.shape[0] / canvas_px
+    return cv2.resize(dt / k, (canvas_px, canvas_px), interpolation=cv2.INTER_AREA)
+
+
+def _scaled(strokes: list[Stroke], k: float) -> list[Stroke]:
+    """Model-canvas px → working px (both continuous, centres at i + 0.5): × k."""
+
+    def pt(p):
+        return (float(p[0] * k), float(p[1] * k))
+
+    return [
+        Stroke(tuple(Segment(pt(g.p0), pt(g.p1), pt(g.p2), g.w0 * k, g.w1 * k) for g in s.segments))
+        for s in strokes
+    ]
+
+
+def _finish(steps: list[dict], prep, cfg, fit: bool) -> Strokes:
+    """One glyph's steps → strokes in working px, snapped, pruned, joined and fitted."""
+    from scipy.ndimage import distance_transform_edt
+
+    from calli.decompose.fit import fit_strokes, snap_to_axis
+
+    k = PREP_SIZE / cfg.canvas
+    strokes = _scaled(_to_strokes(steps, cfg), k)
+    mask = prep.mask
+    if SNAP_AXIS:
+        dt = distance_transform_edt(mask)
+        strokes = [t for t in (snap_to_axis(s, mask, dt) for s in strokes) if t is not None]
+    strokes = _prune(strokes, mask, round(PRUNE_PX * k * k))
+    work = Strokes(canvas=Canvas(PREP_SIZE, PREP_SIZE), strokes=tuple(strokes))
+    if JOIN_BREAKS:
+        work = join_false_breaks(work, mask)
+    return fit_strokes(work, mask) if fit else work
 
 
 def decompose_batch(
@@ -365,48 +477,52 @@ def decompose_batch(
     *,
     sources: list[str | None] | None = None,
     threads: int = 1,
+    fit: bool = True,
 ) -> list[Strokes]:
     """Decompose several glyph images at once (one batched model run): any size, grey/RGB/RGBA.
 
     ``threads``: torch threads for batches of ``SMALL_BATCH`` glyphs or more (smaller: one).
+    ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit).
     """
     model = model or load_model()
     cfg = model.cfg
     preps, targets = zip(*(_prepare(g, cfg.canvas) for g in greys), strict=True)
     target = torch.from_numpy(np.stack(targets)[:, None])  # (B, 1, H, W)
+    dt = torch.from_numpy(np.stack([_dt_map(p, cfg.canvas) for p in preps])[:, None])
     before = torch.get_num_threads()
     # Each step's tensors are small (B × 128²): on this 2-core machine, with the other core
     # busy, a second torch thread made inference ~10× slower (one glyph 1.0 s → 4.7 s; a batch
     # of 64: 277 → 2631 ms/glyph), so one thread is the default.
     torch.set_num_threads(1 if len(greys) < SMALL_BATCH else threads)
     try:
-        runs = _draw(model, target)
+        runs = _draw(model, target, dt=dt)
+        wid = getattr(model, "weights_id", None)
+        out = []
+        for i, (prep, steps) in enumerate(zip(preps, runs, strict=True)):
+            work = _finish(steps, prep, cfg, fit)  # the fit runs on torch too: same threads
+            src = sources[i] if sources else None
+            result = map_strokes_back(work, prep.transform, prep.canvas)
+            out.append(
+                replace(
+                    result,
+                    glyph_png=encode_glyph(prep.ink),
+                    provenance=Provenance(method="model", weights=wid, source=src),
+                )
+            )
     finally:
         torch.set_num_threads(before)
-    wid = getattr(model, "weights_id", None)
-    out = []
-    for i, (prep, steps) in enumerate(zip(preps, runs, strict=True)):
-        strokes = _to_strokes(steps, cfg)
-        strokes = _prune(strokes, targets[i])
-        if SNAP_WIDTHS:
-            strokes = _snap_widths(strokes, prep.mask, cfg.canvas)
-        strokes = _map_back(strokes, prep, cfg.canvas)
-        src = sources[i] if sources else None
-        result = Strokes(
-            canvas=prep.canvas,
-            strokes=tuple(strokes),
-            glyph_png=encode_glyph(prep.ink),
-            provenance=Provenance(method="model", weights=wid, source=src),
-        )
-        out.append(join_false_breaks(result, prep.ink) if JOIN_BREAKS else result)
     return out
 
 
 def decompose(
-    grey: np.ndarray, *, model: Decomposer | None = None, source: str | None = None
+    grey: np.ndarray,
+    *,
+    model: Decomposer | None = None,
+    source: str | None = None,
+    fit: bool = True,
 ) -> Strokes:
     """One glyph image → ordered strokes in its own pixels; blank or all-ink images: InputError."""
-    return decompose_batch([grey], model, sources=[source])[0]
+    return decompose_batch([grey], model, sources=[source], fit=fit)[0]
 
 
 __all__ = ["State", "decompose", "decompose_batch", "load_model"]

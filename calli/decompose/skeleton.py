@@ -460,13 +460,29 @@ def _shifted(stroke: Stroke, d: float) -> Stroke:
     return Stroke(tuple(replace(s, p0=mv(s.p0), p1=mv(s.p1), p2=mv(s.p2)) for s in stroke.segments))
 
 
-def decompose(grey: np.ndarray, *, source: str | None = None) -> Strokes:
-    """Glyph image (any size, grey/RGB/RGBA, either polarity) → ordered strokes in its px."""
+def decompose(grey: np.ndarray, *, source: str | None = None, fit: bool = False) -> Strokes:
+    """Glyph image (any size, grey/RGB/RGBA, either polarity) → ordered strokes in its px.
+
+    ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit).
+    """
     from calli.decompose.preprocess import map_strokes_back, prepare
 
     prep = prepare(grey)
-    work = Strokes(
-        prep.canvas, decompose_skeleton(prep.mask), provenance=Provenance("skeleton", source=source)
-    )
+    work = Strokes(prep.canvas, decompose_skeleton(prep.mask))
+    if fit:
+        import torch
+
+        from calli.decompose.fit import fit_strokes
+
+        before = torch.get_num_threads()
+        torch.set_num_threads(1)  # small tensors: a second thread only adds contention
+        try:
+            work = fit_strokes(work, prep.mask)
+        finally:
+            torch.set_num_threads(before)
     out = map_strokes_back(work, prep.transform, prep.canvas)
-    return replace(out, glyph_png=encode_glyph(prep.ink))
+    return replace(
+        out,
+        glyph_png=encode_glyph(prep.ink),
+        provenance=Provenance("skeleton+fit" if fit else "skeleton", source=source),
+    )
