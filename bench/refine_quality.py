@@ -43,7 +43,7 @@ def docs_images(folder: str, image: str | None = None, weights_dir: str | None =
     from calli.resources import data_dir
 
     grey = read_image(image or data_dir() / "examples" / "yong.png")
-    strokes = decompose(grey)
+    strokes = decompose(grey, fit=True)  # what `calli decompose` gives by default
     mask = grey < 0.5
     size = 384
     for tool in ("brush", "fude", "marker"):

@@ -26,7 +26,8 @@ def decomposer(
     """A function grey image → Strokes for a method, with its model loaded once.
 
     ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit); None
-    takes the method's default (on for the model, off for the skeleton).
+    (the default) fits: for the skeleton it lowers the benchmark's CD from 1.13 to 0.66 px for
+    ~55 ms a glyph, and the refined brush writing's IoU from 0.905 to 0.932.
     """
     if method == "skeleton":
         if weights:
@@ -34,7 +35,7 @@ def decomposer(
         from calli.decompose.skeleton import decompose as skeleton
 
         def run_skeleton(grey: np.ndarray, *, source: str | None = None) -> Strokes:
-            return skeleton(grey, source=source, fit=bool(fit))
+            return skeleton(grey, source=source, fit=fit is not False)
 
         return run_skeleton
     if method == "model":

@@ -25,7 +25,7 @@ def test_single_image_to_stdout():
     res = run("decompose", str(YONG), "--method", "skeleton")
     assert res.exit_code == 0, res.output
     s = F.loads(res.stdout)
-    assert isinstance(s, F.Strokes) and s.strokes and s.provenance.method == "skeleton"
+    assert isinstance(s, F.Strokes) and s.strokes and s.provenance.method == "skeleton+fit"
     assert s.canvas == F.Canvas(256, 256) and s.glyph_png
 
 

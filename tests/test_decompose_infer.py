@@ -31,7 +31,7 @@ def test_glyph_decomposes_into_valid_strokes(model):
     doc = F.to_dict(s)  # validates against the schema
     assert doc["format"] == "calli.strokes"
     assert s.canvas == F.Canvas(grey.shape[1], grey.shape[0])
-    assert s.provenance.method == "model" and s.provenance.source == "yong.png"
+    assert s.provenance.method == "model+fit" and s.provenance.source == "yong.png"
     assert s.strokes and s.glyph_png
     pts = np.array([p for st in s.strokes for g in st.segments for p in (g.p0, g.p2)])
     assert (pts > -5).all() and (pts < 261).all()  # strokes stay on the 256-px glyph
@@ -90,4 +90,5 @@ def test_fit_is_optional_and_keeps_the_stroke_count(model):
     grey = read_image(YONG)
     raw, fitted = decompose(grey, model=model, fit=False), decompose(grey, model=model)
     assert len(raw.strokes) == len(fitted.strokes) > 0
+    assert (raw.provenance.method, fitted.provenance.method) == ("model", "model+fit")
     assert raw.strokes != fitted.strokes

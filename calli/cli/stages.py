@@ -44,13 +44,12 @@ def decompose(
         typer.Option("--weights", help="Model weights (.safetensors); default: shipped."),
     ] = None,
     fit: Annotated[
-        bool | None,
+        bool,
         typer.Option(
             "--fit/--no-fit",
-            help="Fit the strokes' geometry to the image"
-            " (default: on for model, off for skeleton).",
+            help="Fit the strokes' geometry to the image.",
         ),
-    ] = None,
+    ] = True,
     font: Annotated[
         Path | None,
         typer.Option("--font", help="Render glyphs from a font file or a folder of fonts."),

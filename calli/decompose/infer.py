@@ -506,7 +506,9 @@ def decompose_batch(
                 replace(
                     result,
                     glyph_png=encode_glyph(prep.ink),
-                    provenance=Provenance(method="model", weights=wid, source=src),
+                    provenance=Provenance(
+                        method="model+fit" if fit else "model", weights=wid, source=src
+                    ),
                 )
             )
     finally:
