@@ -129,16 +129,18 @@ def _one(run, job: Job, grey: np.ndarray | None = None) -> tuple[str, str | None
         return job.name, f"{type(e).__name__}: {e}"
 
 
-def _work(args: tuple[str, str | None, bool | None, list[Job]]) -> list[tuple[str, str | None]]:
+def _work(
+    args: tuple[str, str | None, bool | None, str | None, list[Job]],
+) -> list[tuple[str, str | None]]:
     """One chunk of jobs: (name, error or None) for each."""
-    method, weights, fit, jobs = args
+    method, weights, fit, order, jobs = args
     from calli.pipeline import decomposer
 
-    key = (method, weights, fit)
+    key = (method, weights, fit, order)
     try:
         if key not in _WORKER:
             _WORKER.clear()
-            _WORKER[key] = decomposer(method, weights, fit)
+            _WORKER[key] = decomposer(method, weights, fit, order)
     except CalliError as e:
         return [(j.name, str(e)) for j in jobs]
     run = _WORKER[key]
@@ -171,6 +173,7 @@ def run_batch(
     weights: str | None = None,
     *,
     fit: bool | None = None,
+    order: str | None = None,
     workers: int = 1,
     resume: bool = True,
     progress: Callable[[str], None] | None = None,
@@ -187,7 +190,7 @@ def run_batch(
             todo.append(job)
     # Chunks small enough that every worker gets some, and progress moves.
     size = max(1, min(CHUNK, -(-len(todo) // max(workers, 1))))
-    chunks = [(method, weights, fit, todo[i : i + size]) for i in range(0, len(todo), size)]
+    chunks = [(method, weights, fit, order, todo[i : i + size]) for i in range(0, len(todo), size)]
     if workers > 1 and len(todo) > 1:
         import multiprocessing as mp
 

@@ -21,17 +21,24 @@ DEFAULT_METHOD = "skeleton"
 
 
 def decomposer(
-    method: str = DEFAULT_METHOD, weights: str | None = None, fit: bool | None = None
+    method: str = DEFAULT_METHOD,
+    weights: str | None = None,
+    fit: bool | None = None,
+    order: str | None = None,
 ) -> Callable[..., Strokes]:
     """A function grey image → Strokes for a method, with its model loaded once.
 
     ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit); None
     (the default) fits: for the skeleton it lowers the benchmark's CD from 1.13 to 0.66 px for
     ~55 ms a glyph, and the refined brush writing's IoU from 0.905 to 0.932.
+    ``order`` (the model only): "drawn" (the default, the paper's) or "rules"; the skeleton
+    always orders its strokes by the writing rules.
     """
     if method == "skeleton":
         if weights:
             raise InputError("the skeleton method takes no weights")
+        if order == "drawn":
+            raise InputError("the skeleton has no drawing order: --order drawn needs -m model")
         from calli.decompose.skeleton import decompose as skeleton
 
         def run_skeleton(grey: np.ndarray, *, source: str | None = None) -> Strokes:
@@ -43,12 +50,15 @@ def decomposer(
 
         model = infer.load_model(weights)
         fit_model = True if fit is None else fit
+        how = order or "drawn"
+        if how not in infer.ORDERS:
+            raise InputError(f"unknown order {how!r}; choose one of {', '.join(infer.ORDERS)}")
 
         def run(grey: np.ndarray, *, source: str | None = None) -> Strokes:
-            return infer.decompose(grey, model=model, source=source, fit=fit_model)
+            return infer.decompose(grey, model=model, source=source, fit=fit_model, order=how)
 
         run.batch = lambda greys, sources=None: infer.decompose_batch(  # type: ignore[attr-defined]
-            greys, model, sources=sources, fit=fit_model
+            greys, model, sources=sources, fit=fit_model, order=how
         )
         return run
     raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -59,13 +69,14 @@ def decompose(
     method: str = DEFAULT_METHOD,
     weights: str | None = None,
     fit: bool | None = None,
+    order: str | None = None,
 ) -> Strokes:
     """Ordered strokes of a glyph image (a path, ``-`` for stdin, or float grey in [0, 1])."""
     from calli.io import read_image
 
     source = None if isinstance(image, np.ndarray) else str(image)
     grey = image if isinstance(image, np.ndarray) else read_image(image)
-    return decomposer(method, weights, fit)(grey, source=source)
+    return decomposer(method, weights, fit, order)(grey, source=source)
 
 
 def refine(strokes: Strokes, tool: str = "brush", *, finetune_steps: int = 0, **kw) -> Trajectory:

@@ -199,3 +199,16 @@ def test_model_batch_chunk_with_a_bad_image_fails_it_alone(tmp_path):
     assert r.exit_code == 1 and "1 of 3 glyphs failed" in r.stderr
     assert "blank.png" in r.stderr
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.json", "b.json"]
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["-m", "skeleton", "--order", "drawn"], "no drawing order"),
+        (["-m", "model", "--order", "x"], "unknown order"),
+    ],
+)
+def test_order_option_errors(args, needle):
+    res = run("decompose", str(YONG), *args)
+    assert res.exit_code != 0 and needle in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not res.stdout

@@ -92,3 +92,12 @@ def test_fit_is_optional_and_keeps_the_stroke_count(model):
     assert len(raw.strokes) == len(fitted.strokes) > 0
     assert (raw.provenance.method, fitted.provenance.method) == ("model", "model+fit")
     assert raw.strokes != fitted.strokes
+
+
+def test_rules_order_is_a_permutation_of_the_drawn_strokes(model):
+    grey = read_image(YONG)
+    drawn = decompose(grey, model=model, fit=False)
+    rules = decompose(grey, model=model, fit=False, order="rules")
+    assert sorted(map(repr, drawn.strokes)) == sorted(map(repr, rules.strokes))
+    with pytest.raises(InputError, match="unknown order"):
+        decompose(grey, model=model, order="random")

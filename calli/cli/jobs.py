@@ -130,8 +130,8 @@ def bench(
         typer.Option(
             "--method",
             "-m",
-            help="gt, sorted-gt, skeleton, skeleton+fit, model, model-nofit, or"
-            " model:WEIGHTS / model-nofit:WEIGHTS (repeatable).",
+            help="gt, sorted-gt, skeleton, skeleton+fit, model, model-nofit, model-rules"
+            " (writing-rule order), or any model one with :WEIGHTS (repeatable).",
         ),
     ] = None,
     set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",
@@ -160,8 +160,9 @@ def bench(
         methods = method or ["gt", "sorted-gt", "skeleton", "model"]
         for m in methods:
             name, _, w = m.partition(":")
-            if name in ("model", "model-nofit"):
-                bench_run.register(m, _bench_model(w or None, fit=name == "model"))
+            if name in ("model", "model-nofit", "model-rules"):
+                order = "rules" if name == "model-rules" else "drawn"
+                bench_run.register(m, _bench_model(w or None, name != "model-nofit", order))
         for p in (output, sheet):
             if p is not None and not p.parent.is_dir():
                 raise fail(f"{p}: the folder {p.parent} does not exist")
@@ -184,10 +185,10 @@ def bench(
             log(f"wrote {sheet}")
 
 
-def _bench_model(weights: str | None, fit: bool = True):
+def _bench_model(weights: str | None, fit: bool = True, order: str = "drawn"):
     from calli.pipeline import decomposer
 
-    run = decomposer("model", weights, fit)
+    run = decomposer("model", weights, fit, order)
     return lambda image, glyph: run(image, source=glyph.char)
 
 

@@ -50,6 +50,13 @@ def decompose(
             help="Fit the strokes' geometry to the image.",
         ),
     ] = True,
+    order: Annotated[
+        str | None,
+        typer.Option(
+            "--order",
+            help="Model only: drawn (the model's own order, default) or rules (writing rules).",
+        ),
+    ] = None,
     font: Annotated[
         Path | None,
         typer.Option("--font", help="Render glyphs from a font file or a folder of fonts."),
@@ -94,7 +101,7 @@ def decompose(
             font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
         )
         if (single_font or single_image) and not (output != "-" and out.is_dir()):
-            run = decomposer(method, weights, fit)
+            run = decomposer(method, weights, fit, order)
             if single_font:
                 job = batch.Job(f"{font.name}:{text}", out, font=font, char=text)
                 grey, source = batch.load_job_image(job, size), job.name
@@ -128,7 +135,7 @@ def decompose(
         if not jobs:
             raise InputError("nothing to decompose: no image files found")
         out.mkdir(parents=True, exist_ok=True)
-        report = _run_with_progress(jobs, method, weights, fit, workers, resume)
+        report = _run_with_progress(jobs, method, weights, fit, order, workers, resume)
         log(
             f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
             f"{len(report.failed)} failed → {out}"
@@ -139,7 +146,7 @@ def decompose(
             raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
 
 
-def _run_with_progress(jobs, method, weights, fit, workers, resume):
+def _run_with_progress(jobs, method, weights, fit, order, workers, resume):
     from rich.progress import TextColumn, TimeRemainingColumn
 
     from calli.batch import run_batch
@@ -152,6 +159,7 @@ def _run_with_progress(jobs, method, weights, fit, workers, resume):
             method,
             weights,
             fit=fit,
+            order=order,
             workers=workers,
             resume=resume,
             progress=lambda name: bar.update(task, advance=1, description=name[-40:]),

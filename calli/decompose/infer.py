@@ -44,11 +44,12 @@ import torch.nn.functional as F
 from calli.decompose.model import Decomposer, State
 from calli.decompose.preprocess import map_strokes_back
 from calli.decompose.raster import bezier_points, rasterise
-from calli.errors import ModelError
+from calli.errors import InputError, ModelError
 from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph
 from calli.geometry import join_false_breaks
 
 DEFAULT_WEIGHTS = "decomposer-v1.safetensors"
+ORDERS = ("drawn", "rules")
 SMALL_BATCH = 8  # below this many glyphs, inference runs on one thread
 JOIN_PX = 6.0  # a round starting this close (model px) to the last stroke's end continues it
 SNAP_AXIS = True  # move strokes onto the glyph's medial axis (calli.decompose.fit.snap_to_axis)
@@ -471,6 +472,19 @@ def _finish(steps: list[dict], prep, cfg, fit: bool) -> Strokes:
     return fit_strokes(work, mask) if fit else work
 
 
+def _by_rules(work: Strokes) -> Strokes:
+    """The strokes in the skeleton method's writing order (see decompose_batch's ``order``)."""
+    from calli.decompose.skeleton import order_strokes
+    from calli.geometry import sample_stroke
+
+    polys = [sample_stroke(s, 1.0)[:, :2] for s in work.strokes]
+    where = {id(p): i for i, p in enumerate(polys)}
+    ys = [y for p in polys for y in (p[:, 1].min(), p[:, 1].max())]
+    height = float(max(ys) - min(ys) + 1) if ys else 1.0
+    ordered = order_strokes(polys, height)
+    return replace(work, strokes=tuple(work.strokes[where[id(p)]] for p in ordered))
+
+
 def decompose_batch(
     greys: list[np.ndarray],
     model: Decomposer | None = None,
@@ -478,12 +492,18 @@ def decompose_batch(
     sources: list[str | None] | None = None,
     threads: int = 1,
     fit: bool = True,
+    order: str = "drawn",
 ) -> list[Strokes]:
     """Decompose several glyph images at once (one batched model run): any size, grey/RGB/RGBA.
 
     ``threads``: torch threads for batches of ``SMALL_BATCH`` glyphs or more (smaller: one).
     ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit).
+    ``order``: "drawn" keeps the order in which the model drew the strokes (the paper's);
+    "rules" reorders them by the writing rules of the skeleton method
+    (calli.decompose.skeleton.order_strokes: top to bottom, left to right, crossings).
     """
+    if order not in ORDERS:
+        raise InputError(f"unknown order {order!r}; choose one of {', '.join(ORDERS)}")
     model = model or load_model()
     cfg = model.cfg
     preps, targets = zip(*(_prepare(g, cfg.canvas) for g in greys), strict=True)
@@ -500,6 +520,8 @@ def decompose_batch(
         out = []
         for i, (prep, steps) in enumerate(zip(preps, runs, strict=True)):
             work = _finish(steps, prep, cfg, fit)  # the fit runs on torch too: same threads
+            if order == "rules":
+                work = _by_rules(work)
             src = sources[i] if sources else None
             result = map_strokes_back(work, prep.transform, prep.canvas)
             out.append(
@@ -522,9 +544,10 @@ def decompose(
     model: Decomposer | None = None,
     source: str | None = None,
     fit: bool = True,
+    order: str = "drawn",
 ) -> Strokes:
     """One glyph image → ordered strokes in its own pixels; blank or all-ink images: InputError."""
-    return decompose_batch([grey], model, sources=[source], fit=fit)[0]
+    return decompose_batch([grey], model, sources=[source], fit=fit, order=order)[0]
 
 
 __all__ = ["State", "decompose", "decompose_batch", "load_model"]
