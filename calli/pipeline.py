@@ -60,6 +60,16 @@ def decomposer(
         run.batch = lambda greys, sources=None: infer.decompose_batch(  # type: ignore[attr-defined]
             greys, model, sources=sources, fit=fit_model, order=how
         )
+
+        def trace(grey: np.ndarray, *, source: str | None = None) -> tuple[Strokes, list[dict]]:
+            """The strokes and the model's steps that drew them (for a Rerun recording)."""
+            steps: list = []
+            out = infer.decompose_batch(
+                [grey], model, sources=[source], fit=fit_model, order=how, steps_out=steps
+            )
+            return out[0], steps[0]
+
+        run.trace = trace  # type: ignore[attr-defined]
         return run
     raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
 

@@ -212,3 +212,20 @@ def test_order_option_errors(args, needle):
     res = run("decompose", str(YONG), *args)
     assert res.exit_code != 0 and needle in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not res.stdout
+
+
+def test_model_rerun_logs_every_step_and_every_stroke(tmp_path):
+    from rerun.chunk import RrdReader
+
+    rrd, out = tmp_path / "d.rrd", tmp_path / "s.json"
+    res = run("decompose", str(YONG), "-m", "model", "--rerun", str(rrd), "-o", str(out))
+    assert res.exit_code == 0, res.output
+    rows: dict[str, int] = {}
+    reader = RrdReader(str(rrd))
+    for chunk in reader.stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    n_steps = rows["/steps/window"]
+    assert n_steps > 5 and rows["/steps/canvas"] == rows["/steps/round"] == n_steps
+    assert 0 < rows["/steps/curve"] <= n_steps  # one curve per pen-down step
+    assert rows["/canvas"] == len(F.load(out).strokes)  # then one canvas per final stroke
+    assert "step" in reader.store().summary()

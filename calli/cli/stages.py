@@ -109,9 +109,13 @@ def decompose(
                 from calli.io import read_image
 
                 grey, source = read_image(inputs[0]), inputs[0]
-            strokes = run(grey, source=source)
+            steps = None
+            if rerun and hasattr(run, "trace"):  # the model: log its steps too
+                strokes, steps = run.trace(grey, source=source)
+            else:
+                strokes = run(grey, source=source)
             if rerun:
-                _record_decompose(strokes, grey, rerun)
+                _record_decompose(strokes, grey, rerun, steps)
             from calli.io import write_atomic
 
             write_atomic(output, formats.dumps(strokes), inputs=tuple(inputs))
@@ -166,15 +170,34 @@ def _run_with_progress(jobs, method, weights, fit, order, workers, resume):
         )
 
 
-def _record_decompose(strokes, grey, path: Path) -> None:
-    """The input glyph, then the canvas after each stroke on the ``stroke`` timeline."""
+def _record_decompose(strokes, grey, path: Path, steps: list[dict] | None = None) -> None:
+    """The input glyph; with the model, on the ``step`` timeline, the canvas the steps have
+    drawn so far (the model's own strokes, before snapping and fitting), the step's window, its
+    curve and its round; then the canvas after each final stroke on the ``stroke`` timeline."""
+    from dataclasses import replace
+
     import numpy as np
 
+    from calli.formats import Stroke
+    from calli.geometry import sample_stroke
     from calli.record import Recorder
-    from calli.render import record_strokes
+    from calli.render import ink, record_strokes
 
     with Recorder(path, "decompose") as rec:
         rec.image("input", (np.asarray(grey) * 255).astype(np.uint8))
+        h, w = strokes.canvas.height_px, strokes.canvas.width_px
+        canvas = np.zeros((h, w), np.float32)
+        for i, s in enumerate(steps or []):
+            rec.set_step("step", i + 1)
+            if s["segment"] is not None:
+                one = Stroke((s["segment"],))
+                canvas = np.maximum(canvas, ink(replace(strokes, strokes=(one,))))
+                rec.strips("steps/curve", [sample_stroke(one, 1.0)[:, :2]])
+            rec.image("steps/canvas", (255 - 255 * canvas).astype(np.uint8))
+            x0, y0, x1, y1 = s["window"]
+            box = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]])
+            rec.strips("steps/window", [box])
+            rec.scalar("steps/round", s["round"] + 1)
         record_strokes(rec, strokes)
 
 

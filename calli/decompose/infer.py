@@ -472,6 +472,28 @@ def _finish(steps: list[dict], prep, cfg, fit: bool) -> Strokes:
     return fit_strokes(work, mask) if fit else work
 
 
+def _steps_in_input(steps: list[dict], prep, cfg) -> list[dict]:
+    """Each step as the model took it, in the input's px: its window and, pen down, its curve.
+
+    ``{"window": (x0, y0, x1, y1), "round": r, "segment": Segment or None}`` (None: pen up).
+    """
+    k = PREP_SIZE / cfg.canvas
+    t = prep.transform
+    out = []
+    for s in steps:
+        c, half = np.asarray(s["cursor"], float), s["window"] / 2
+        corners = t.to_input(np.array([c - half, c + half]) * k)
+        seg = None
+        if s["down"]:
+            p = t.to_input(np.array([c, c + s["p1"] * half, c + s["p2"] * half]) * k)
+            w0, w1 = 2 * s["r0"] * k * t.scale, 2 * s["r2"] * k * t.scale
+            seg = Segment(*(tuple(map(float, q)) for q in p), float(w0), float(w1))
+        out.append(
+            {"window": tuple(map(float, corners.ravel())), "round": s["round"], "segment": seg}
+        )
+    return out
+
+
 def _by_rules(work: Strokes) -> Strokes:
     """The strokes in the skeleton method's writing order (see decompose_batch's ``order``)."""
     from calli.decompose.skeleton import order_strokes
@@ -493,6 +515,7 @@ def decompose_batch(
     threads: int = 1,
     fit: bool = True,
     order: str = "drawn",
+    steps_out: list | None = None,
 ) -> list[Strokes]:
     """Decompose several glyph images at once (one batched model run): any size, grey/RGB/RGBA.
 
@@ -501,6 +524,8 @@ def decompose_batch(
     ``order``: "drawn" keeps the order in which the model drew the strokes (the paper's);
     "rules" reorders them by the writing rules of the skeleton method
     (calli.decompose.skeleton.order_strokes: top to bottom, left to right, crossings).
+    ``steps_out``: a list that receives, per glyph, the model's steps up to the best prefix in
+    the input's px (see ``_steps_in_input``), for logging.
     """
     if order not in ORDERS:
         raise InputError(f"unknown order {order!r}; choose one of {', '.join(ORDERS)}")
@@ -519,6 +544,8 @@ def decompose_batch(
         wid = getattr(model, "weights_id", None)
         out = []
         for i, (prep, steps) in enumerate(zip(preps, runs, strict=True)):
+            if steps_out is not None:
+                steps_out.append(_steps_in_input(steps, prep, cfg))
             work = _finish(steps, prep, cfg, fit)  # the fit runs on torch too: same threads
             if order == "rules":
                 work = _by_rules(work)
