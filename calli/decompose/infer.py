@@ -53,7 +53,6 @@ ORDERS = ("drawn", "rules")
 SMALL_BATCH = 8  # below this many glyphs, inference runs on one thread
 JOIN_PX = 6.0  # a round starting this close (model px) to the last stroke's end continues it
 SNAP_AXIS = True  # move strokes onto the glyph's medial axis (calli.decompose.fit.snap_to_axis)
-PRUNE_LATEST_FIRST = False  # prune from the last stroke back (keeps the first of retraces)
 PRUNE_PX = 20  # a stroke adding fewer glyph pixels (model px) than this alone is dropped
 LATER_WINDOW = 48.0  # model px: the first window of every round after the first (0: the model's)
 LIFT_RUN = 3  # this many idle steps in a row end a round
@@ -402,13 +401,6 @@ def _prune(strokes: list[Stroke], target: np.ndarray, min_px: int = PRUNE_PX) ->
     ink = target > 0.5
     masks = [_footprint(s, target.shape[0]) & ink for s in strokes]
     keep = list(range(len(strokes)))
-    if PRUNE_LATEST_FIRST:
-        count = np.sum(masks, axis=0) if masks else None
-        for i in reversed(range(len(strokes))):
-            if len(keep) > 1 and int((masks[i] & (count == 1)).sum()) < min_px:
-                keep.remove(i)
-                count = count - masks[i]
-        return [strokes[i] for i in keep]
     while len(keep) > 1:
         count = np.sum([masks[i] for i in keep], axis=0)
         own = [(int((masks[i] & (count == 1)).sum()), i) for i in keep]
