@@ -157,7 +157,7 @@ def bench(
         from calli.bench import run as bench_run
         from calli.io import write_atomic
 
-        methods = method or ["gt", "sorted-gt", "skeleton", "model"]
+        methods = method or ["gt", "sorted-gt", "skeleton", "skeleton+fit", "model"]
         for m in methods:
             name, _, w = m.partition(":")
             if name in ("model", "model-nofit", "model-rules"):
