@@ -19,9 +19,9 @@ unsupervised (the glyph image is the only input):
     The band is recomputed every ``REFRESH`` iterations, which keeps the cost proportional to
     the strokes' outline rather than their area.
 
-Measured on 25 benchmark glyphs (every 8th, model strokes, one thread): the fit takes the
-Chamfer distance from 1.57 to 0.91 px and IoU from 0.874 to 0.925 at ~190 ms per glyph; on the
-skeleton baseline's strokes, 1.11 → 0.73 px. Strokes keep their number and order.
+On the 200-glyph benchmark (``calli bench``) the fit takes the model's Chamfer distance from
+1.05 to 0.80 px (IoU 0.913 → 0.933) and the skeleton's from 1.13 to 0.66 px (IoU 0.906 →
+0.944), for ~55 ms per glyph on one thread. Strokes keep their number and order.
 
 Coordinates are the mask's continuous px: pixel (i, j) has its centre at (j + 0.5, i + 0.5).
 """
@@ -112,29 +112,15 @@ def _curve(knots, ctrl, radii, a, b, t):
     return pts, r0[:, None] + (r2 - r0)[:, None] * t[None]
 
 
-def signed_distance(
+def nearest_piece(
     pts: torch.Tensor, rad: torch.Tensor, seg: torch.Tensor, px: torch.Tensor, py: torch.Tensor
-) -> torch.Tensor:
-    """For M (segment, pixel) pairs: radius − distance to the segment's swept centreline (M,).
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """For M (segment, pixel) pairs: radius − distance to the segment's swept centreline, and
+    which of its S-1 pieces is nearest: (M,), (M,).
 
     Positive inside the stroke. ``pts`` (N, S, 2), ``rad`` (N, S); ``seg`` (M,) segment index,
     ``px``, ``py`` (M,) pixel centres.
     """
-    a, b = pts[seg, :-1], pts[seg, 1:]  # (M, S-1, 2)
-    ra, rb = rad[seg, :-1], rad[seg, 1:]  # (M, S-1)
-    ax, ay = a[..., 0], a[..., 1]
-    abx, aby = b[..., 0] - ax, b[..., 1] - ay
-    apx, apy = px[:, None] - ax, py[:, None] - ay
-    u = ((apx * abx + apy * aby) / (abx * abx + aby * aby).clamp_min(1e-6)).clamp(0, 1)
-    dx, dy = apx - u * abx, apy - u * aby
-    d = (dx * dx + dy * dy + 1e-8).sqrt()
-    return (ra + u * (rb - ra) - d).amax(-1)
-
-
-def nearest_piece(
-    pts: torch.Tensor, rad: torch.Tensor, seg: torch.Tensor, px: torch.Tensor, py: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`signed_distance` and, per pair, which of the S-1 pieces gave it: (M,), (M,)."""
     a, b = pts[seg, :-1], pts[seg, 1:]  # (M, S-1, 2)
     ra, rb = rad[seg, :-1], rad[seg, 1:]
     ax, ay = a[..., 0], a[..., 1]
@@ -144,6 +130,14 @@ def nearest_piece(
     dx, dy = apx - u * abx, apy - u * aby
     sd, piece = (ra + u * (rb - ra) - (dx * dx + dy * dy + 1e-8).sqrt()).max(-1)
     return sd, piece
+
+
+def signed_distance(
+    pts: torch.Tensor, rad: torch.Tensor, seg: torch.Tensor, px: torch.Tensor, py: torch.Tensor
+) -> torch.Tensor:
+    """Radius − distance to the swept centreline for M (segment, pixel) pairs (M,): see
+    :func:`nearest_piece`."""
+    return nearest_piece(pts, rad, seg, px, py)[0]
 
 
 def piece_distance(
