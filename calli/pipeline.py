@@ -51,8 +51,7 @@ def decomposer(
         model = infer.load_model(weights)
         fit_model = True if fit is None else fit
         how = order or "drawn"
-        if how not in infer.ORDERS:
-            raise InputError(f"unknown order {how!r}; choose one of {', '.join(infer.ORDERS)}")
+        infer.check_order(how)  # before any work, not at the first glyph
 
         def run(grey: np.ndarray, *, source: str | None = None) -> Strokes:
             return infer.decompose(grey, model=model, source=source, fit=fit_model, order=how)

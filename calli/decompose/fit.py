@@ -206,8 +206,19 @@ def fit_strokes(strokes: Strokes, mask: np.ndarray, iters: int = ITERS) -> Strok
     """The strokes' geometry optimised against the boolean ink ``mask`` (H, W) in their px.
 
     A segment's start is taken to be the previous segment's end within a stroke (calli's
-    strokes are continuous), so strokes stay unbroken. Number and order are kept.
+    strokes are continuous), so strokes stay unbroken. Number and order are kept. Runs on one
+    torch thread: the tensors are small, and a second thread only adds contention (two batch
+    workers with two threads each ran ten times slower).
     """
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fit(strokes, mask, iters)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _fit(strokes: Strokes, mask: np.ndarray, iters: int) -> Strokes:
     knots, widths, ctrl, seg_a = _flatten(strokes)
     if not ctrl or iters <= 0:
         return strokes

@@ -277,11 +277,12 @@ def _draw(
         # Boxes are drawn in two sizes: a round's first steps have wide windows, most 16 px.
         need = rec["window"] + 2 * torch.maximum(r0, r2)  # (A,) px
         small = need <= SMALL_BOX_PX
-        for sel in (small, ~small) if bool(small.any()) and not bool(small.all()) else (None,):
-            part = rec if sel is None else {k: v[sel] for k, v in rec.items() if k in BOX_KEYS}
-            gi = idx if sel is None else idx[sel]
-            d_, a_, b_ = (down, r0, r2) if sel is None else (down[sel], r0[sel], r2[sel])
-            ink, origin = _box_ink(part, d_, a_, b_, INK_SAMPLES)  # (G, c, c), (G, 2)
+        for sel in (small, ~small):
+            if not bool(sel.any()):
+                continue
+            part = {k: rec[k][sel] for k in BOX_KEYS}
+            gi = idx[sel]
+            ink, origin = _box_ink(part, down[sel], r0[sel], r2[sel], INK_SAMPLES)  # (G, c, c)
             c = ink.shape[-1]
             ar = torch.arange(c)
             rows = (origin[:, 1, None] + pad + ar) * wp  # (G, c)
@@ -486,6 +487,12 @@ def _steps_in_input(steps: list[dict], prep, cfg) -> list[dict]:
     return out
 
 
+def check_order(order: str) -> None:
+    """InputError unless ``order`` is one of ORDERS."""
+    if order not in ORDERS:
+        raise InputError(f"unknown order {order!r}; choose one of {', '.join(ORDERS)}")
+
+
 def _by_rules(work: Strokes) -> Strokes:
     """The strokes in the skeleton method's writing order (see decompose_batch's ``order``)."""
     from calli.decompose.skeleton import order_strokes
@@ -519,8 +526,7 @@ def decompose_batch(
     ``steps_out``: a list that receives, per glyph, the model's steps up to the best prefix in
     the input's px (see ``_steps_in_input``), for logging.
     """
-    if order not in ORDERS:
-        raise InputError(f"unknown order {order!r}; choose one of {', '.join(ORDERS)}")
+    check_order(order)
     model = model or load_model()
     cfg = model.cfg
     preps, targets = zip(*(_prepare(g, cfg.canvas) for g in greys), strict=True)
@@ -538,7 +544,7 @@ def decompose_batch(
         for i, (prep, steps) in enumerate(zip(preps, runs, strict=True)):
             if steps_out is not None:
                 steps_out.append(_steps_in_input(steps, prep, cfg))
-            work = _finish(steps, prep, cfg, fit)  # the fit runs on torch too: same threads
+            work = _finish(steps, prep, cfg, fit)
             if order == "rules":
                 work = _by_rules(work)
             src = sources[i] if sources else None

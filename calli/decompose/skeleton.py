@@ -470,16 +470,9 @@ def decompose(grey: np.ndarray, *, source: str | None = None, fit: bool = False)
     prep = prepare(grey)
     work = Strokes(prep.canvas, decompose_skeleton(prep.mask))
     if fit:
-        import torch
-
         from calli.decompose.fit import fit_strokes
 
-        before = torch.get_num_threads()
-        torch.set_num_threads(1)  # small tensors: a second thread only adds contention
-        try:
-            work = fit_strokes(work, prep.mask)
-        finally:
-            torch.set_num_threads(before)
+        work = fit_strokes(work, prep.mask)
     out = map_strokes_back(work, prep.transform, prep.canvas)
     return replace(
         out,
