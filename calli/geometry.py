@@ -148,6 +148,27 @@ def polyline_to_stroke(pts: np.ndarray, widths: np.ndarray, tol_px: float = 1.0)
     return Stroke(tuple(segs))
 
 
+def transform_stroke(
+    stroke: Stroke, scale: float = 1.0, dx: float = 0.0, dy: float = 0.0
+) -> Stroke:
+    """A stroke scaled about the origin, then moved by (dx, dy); widths scale with it."""
+
+    def mv(p):
+        return (p[0] * scale + dx, p[1] * scale + dy)
+
+    return Stroke(
+        tuple(
+            dc_replace(s, p0=mv(s.p0), p1=mv(s.p1), p2=mv(s.p2), w0=s.w0 * scale, w1=s.w1 * scale)
+            for s in stroke.segments
+        )
+    )
+
+
+def translate(stroke: Stroke, dx: float, dy: float) -> Stroke:
+    """A stroke moved by (dx, dy) px."""
+    return transform_stroke(stroke, 1.0, dx, dy)
+
+
 def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:
     """x0, y0, x1, y1 of all control points, widened by half the widths."""
     arrs = [segment_array(s) for s in strokes.strokes if s.segments]

@@ -6,7 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from calli.decompose.skeleton import decompose, decompose_skeleton, direction_class, order_strokes
+from calli.decompose.order import order_strokes
+from calli.decompose.polyline import direction_class
+from calli.decompose.skeleton import decompose, decompose_skeleton
 from calli.formats import Canvas, decode_glyph, dumps, loads
 from calli.render import ink
 

@@ -59,7 +59,7 @@ def snap_to_axis(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> Stroke | N
     """
     from scipy.ndimage import map_coordinates, uniform_filter1d
 
-    from calli.decompose import skeleton as sk
+    from calli.decompose.polyline import extend_to_edge, fit_polyline
 
     xyw = sample_stroke(stroke, step_px=1.0)
     pts = xyw[:, :2].astype(float) - 0.5  # pixel indices, as the skeleton code works
@@ -85,8 +85,8 @@ def snap_to_axis(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> Stroke | N
     q = q[int(np.argmax(on)) : len(on) - int(np.argmax(on[::-1]))]
     r0 = float(map_coordinates(dt, [[q[0, 1]], [q[0, 0]]], order=1)[0])
     r1 = float(map_coordinates(dt, [[q[-1, 1]], [q[-1, 0]]], order=1)[0])
-    q = sk.extend_to_edge(sk.extend_to_edge(q, mask, True, r0), mask, False, r1)
-    fitted = sk.fit(q, dt)
+    q = extend_to_edge(extend_to_edge(q, mask, True, r0), mask, False, r1)
+    fitted = fit_polyline(q, dt)
     return Stroke(
         tuple(
             replace(

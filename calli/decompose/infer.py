@@ -495,7 +495,7 @@ def check_order(order: str) -> None:
 
 def _by_rules(work: Strokes) -> Strokes:
     """The strokes in the skeleton method's writing order (see decompose_batch's ``order``)."""
-    from calli.decompose.skeleton import order_strokes
+    from calli.decompose.order import order_strokes
     from calli.geometry import sample_stroke
 
     polys = [sample_stroke(s, 1.0)[:, :2] for s in work.strokes]

@@ -47,12 +47,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from calli.decompose.order import order_strokes
+from calli.decompose.polyline import (
+    cumulative_length,
+    direction_class,
+    douglas_peucker,
+    extend_to_edge,
+    fit_polyline,
+    orient,
+    radius_at,
+)
 from calli.decompose.skeleton_graph import (
-    _arc,
-    _direction,
-    _length,
-    _point_at,
-    _radius,
     chains,
     clean_mask,
     merge_junctions,
@@ -60,45 +65,17 @@ from calli.decompose.skeleton_graph import (
     pixel_graph,
     prune_spurs,
 )
-from calli.formats import Provenance, Segment, Stroke, Strokes, encode_glyph
-from calli.geometry import polyline_to_stroke, resample_polyline
+from calli.formats import Provenance, Stroke, Strokes, encode_glyph
+from calli.geometry import translate
 
 CORNER_DEG = 40.0
 HOOK_FRAC, HOOK_PX = 0.35, 14.0
-FLAT_DEG = 30.0
-BAND = 0.07
-CUT_TOL = 0.12
-NEAR = 0.04
 BLOB_ELONGATION = 1.3
-FIT_TOL_PX = 1.0
-WIDTH_TOL_PX = 1.0
-_CHUNK = 16  # most points per Bézier segment
 
 
 # --------------------------------------------------------------------------- strokes
 
 
-def _dp(pts: np.ndarray, eps: float) -> list[int]:
-    """Douglas–Peucker vertex indices (first and last included)."""
-    keep = {0, len(pts) - 1}
-    stack = [(0, len(pts) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
-            continue
-        a, b = pts[i], pts[j]
-        ab = b - a
-        n = np.hypot(*ab)
-        rel = pts[i + 1 : j] - a
-        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / n if n > 1e-9 else np.hypot(*rel.T)
-        k = int(np.argmax(d))
-        if d[k] > eps:
-            keep.add(i + 1 + k)
-            stack += [(i, i + 1 + k), (i + 1 + k, j)]
-    return sorted(keep)
-
-
-_CLASSES = [(-40, "R"), (25, "DR"), (70, "D"), (110, "DL"), (165, "L")]
 _ALLOWED = {
     "R": {"D", "DL", "DR"},
     "D": {"R", "UR", "DL", "DR"},
@@ -107,32 +84,14 @@ _ALLOWED = {
 }
 
 
-def direction_class(v: np.ndarray) -> str:
-    """Compass class of a direction in image axes (y down): R, DR, D, DL, L, UL, U, UR."""
-    a = math.degrees(math.atan2(v[1], v[0]))
-    if a >= 165 or a < -165:
-        return "L"
-    if a < -110:
-        return "UL"
-    if a < -70:
-        return "U"
-    if a < -40:
-        return "UR"
-    name = "R"
-    for lo, c in _CLASSES:
-        if a >= lo:
-            name = c
-    return name
-
-
 def corners(pts: np.ndarray, eps: float, min_piece: float) -> list[int]:
     """Douglas–Peucker vertices, with interior pieces shorter than ``min_piece`` collapsed.
 
     A thick corner's skeleton cuts it with a short diagonal; collapsing that piece into one
     vertex at its middle gives back the corner.
     """
-    vs = _dp(pts, eps)
-    arc = _arc(pts)
+    vs = douglas_peucker(pts, eps)
+    arc = cumulative_length(pts)
     while len(vs) > 3:
         lens = np.diff(arc[vs])
         short = [k for k in range(1, len(lens) - 1) if lens[k] < min_piece]
@@ -152,7 +111,7 @@ def split_by_grammar(pts: np.ndarray, eps: float, min_piece: float) -> list[np.n
     if len(pts) < 3:
         return [pts]
     vs = corners(pts, eps, min_piece)
-    arc = _arc(pts)
+    arc = cumulative_length(pts)
     cuts = [0]
     for k in range(1, len(vs) - 1):
         a, b = pts[vs[k]] - pts[vs[k - 1]], pts[vs[k + 1]] - pts[vs[k]]
@@ -181,213 +140,6 @@ def open_ring(pts: np.ndarray) -> np.ndarray:
     ahead = max(2, min(len(ring) // 4, 12))
     score = lambda p: (p[ahead, 0] - p[0, 0]) - (p[ahead, 1] - p[0, 1])  # noqa: E731
     return fwd if score(fwd) >= score(back) else back
-
-
-def orient(pts: np.ndarray) -> np.ndarray:
-    """Start at the top end, or at the left end when the chord is near horizontal."""
-    d = pts[-1] - pts[0]
-    flat = abs(d[1]) <= math.tan(math.radians(FLAT_DEG)) * abs(d[0])
-    return pts[::-1] if (d[0] < 0 if flat else d[1] < 0) else pts
-
-
-def extend_to_edge(pts: np.ndarray, mask: np.ndarray, at_start: bool, r: float) -> np.ndarray:
-    """Continue a free end along its direction until it leaves the ink (at most 2 radii)."""
-    p = pts[::-1] if not at_start else pts
-    d = _direction(p, max(r, 1.0) * 0.5)  # points into the stroke
-    h, w = mask.shape
-    q, step = p[0].copy(), 0
-    while step < 2 * r + 2:
-        nxt = q - d
-        c, rr = round(nxt[0]), round(nxt[1])
-        if not (0 <= c < w and 0 <= rr < h) or not mask[rr, c]:
-            break
-        q, step = nxt, step + 1
-    if step == 0:
-        return pts
-    tip = p[0] - d * max(step - 1.0, 0.5)  # stay a pixel inside: the disc adds the rest
-    return np.vstack([tip, pts]) if at_start else np.vstack([pts, tip])
-
-
-def _quad(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Closed-form least-squares control point at chord-length parameters (ends fixed).
-
-    The error of each point is its distance to the curve at its own parameter, an upper bound
-    of the true distance: cheap, and safe for deciding where to split.
-    """
-    p0, p2 = pts[0], pts[-1]
-    if len(pts) < 3:
-        return p0, (p0 + p2) / 2, p2, np.zeros(len(pts))
-    d = _arc(pts)
-    t = d / d[-1] if d[-1] > 0 else np.linspace(0.0, 1.0, len(pts))
-    u = 1.0 - t
-    a = 2.0 * u * t
-    rhs = pts - np.outer(u * u, p0) - np.outer(t * t, p2)
-    den = float(a @ a)
-    p1 = (a @ rhs) / den if den > 1e-12 else (p0 + p2) / 2
-    curve = np.outer(u * u, p0) + np.outer(a, p1) + np.outer(t * t, p2)
-    return p0, p1, p2, np.hypot(*(curve - pts).T)
-
-
-def fit(pts: np.ndarray, dt: np.ndarray) -> Stroke:
-    """Quadratic Béziers through a polyline, full widths 2·DT along it.
-
-    Pieces of at most ``_CHUNK`` points are split at their worst point until each fits within
-    ``FIT_TOL_PX`` and its widths vary linearly within ``WIDTH_TOL_PX`` (a dot is fat in the
-    middle). :func:`_quad` is closed form: the general fitter in geometry re-projects and costs
-    about 50× more, too much for a baseline meant to be fast.
-    """
-    from scipy.ndimage import map_coordinates
-
-    if len(pts) >= 5:
-        sm = pts.copy()
-        sm[1:-1] = (pts[:-2] + pts[1:-1] + pts[2:]) / 3.0
-        pts = sm
-    pts = resample_polyline(pts, 3.0)
-    widths = 2.0 * map_coordinates(dt, [pts[:, 1], pts[:, 0]], order=1, mode="nearest")
-    widths = np.maximum(widths, 1.5)
-    if len(pts) < 2:
-        return polyline_to_stroke(pts, widths, tol_px=1.0)
-    segs: list[Segment] = []
-
-    def rec(i: int, j: int) -> None:
-        p0, p1, p2, err = _quad(pts[i : j + 1])
-        lerp = np.linspace(widths[i], widths[j], j - i + 1)
-        bad = np.maximum(err / FIT_TOL_PX, np.abs(widths[i : j + 1] - lerp) / WIDTH_TOL_PX)
-        if j - i <= 1 or (bad.max() <= 1.0 and j - i <= _CHUNK):
-            segs.append(
-                Segment(tuple(p0), tuple(p1), tuple(p2), float(widths[i]), float(widths[j]))
-            )
-            return
-        k = i + 1 + int(np.argmax(bad[1:-1])) if bad.max() > 1.0 else (i + j) // 2
-        rec(i, k)
-        rec(k, j)
-
-    rec(0, len(pts) - 1)
-    return Stroke(tuple(segs))
-
-
-def _cut(
-    items: list[int], dense: dict[int, np.ndarray], axis: int, tol: float
-) -> tuple[float, list[list[int]]]:
-    """The best line across ``axis`` (0: a vertical line, 1: a horizontal one) splitting strokes.
-
-    Each stroke goes to the side holding most of its length; a line is allowed when no stroke
-    has more than ``tol`` px of its length on its other side. The best allowed line leaves the
-    least such length. Returns (cost, [before, after]) or (inf, [items]).
-    """
-    coords = {i: np.sort(dense[i][:, axis]) for i in items}
-    lo = min(float(c[0]) for c in coords.values())
-    hi = max(float(c[-1]) for c in coords.values())
-    lines = np.arange(math.floor(lo) + 1.5, math.ceil(hi) - 1, 1.0)
-    if len(lines) == 0:
-        return math.inf, [items]
-    before = np.array([np.searchsorted(coords[i], lines) for i in items])  # (n, L) points before
-    total = np.array([len(coords[i]) for i in items])[:, None]
-    minority = np.minimum(before, total - before)  # (n, L), in px: points are 1 px apart
-    ok = (
-        (minority.max(axis=0) <= tol)
-        & ((before > total / 2).any(axis=0))
-        & ((before <= total / 2).any(axis=0))
-    )
-    if not ok.any():
-        return math.inf, [items]
-    cost = np.where(ok, minority.sum(axis=0), np.inf)
-    k = int(np.argmin(cost))
-    first = [i for n, i in enumerate(items) if before[n, k] > total[n, 0] / 2]
-    return float(cost[k]), [first, [i for i in items if i not in first]]
-
-
-def _bands(items: list[int], polys: list[np.ndarray], height: float) -> list[int]:
-    """Top → bottom in bands of BAND·height by start y, left → right within a band."""
-    idx = sorted(items, key=lambda i: (polys[i][0, 1], polys[i][0, 0]))
-    bands: list[list[int]] = []
-    top = -math.inf
-    for i in idx:
-        y = polys[i][0, 1]
-        if y - top > BAND * height:
-            bands.append([])
-            top = y
-        bands[-1].append(i)
-    return [i for band in bands for i in sorted(band, key=lambda i: polys[i][0, 0])]
-
-
-def _crossing(a: np.ndarray, b: np.ndarray, margin: float) -> bool:
-    """Whether polylines a and b cross at a point at least ``margin`` from all four ends."""
-    p, r = a[:-1], np.diff(a, axis=0)  # (n, 2)
-    q, s = b[:-1], np.diff(b, axis=0)  # (m, 2)
-    den = r[:, None, 0] * s[None, :, 1] - r[:, None, 1] * s[None, :, 0]  # (n, m)
-    qp = q[None, :, :] - p[:, None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (qp[..., 0] * s[None, :, 1] - qp[..., 1] * s[None, :, 0]) / den
-        u = (qp[..., 0] * r[:, None, 1] - qp[..., 1] * r[:, None, 0]) / den
-    hit = (np.abs(den) > 1e-9) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
-    if not hit.any():
-        return False
-    la, lb = _arc(a), _arc(b)
-    for i, j in zip(*np.nonzero(hit), strict=True):
-        sa = la[i] + t[i, j] * (la[i + 1] - la[i])
-        sb = lb[j] + u[i, j] * (lb[j + 1] - lb[j])
-        if margin <= sa <= la[-1] - margin and margin <= sb <= lb[-1] - margin:
-            return True
-    return False
-
-
-def _cross_first(order: list[int], polys: list[np.ndarray], margin: float) -> list[int]:
-    """Move each vertical stroke after the horizontal strokes that cross it (十, 中, 木)."""
-    simple = {i: polys[i][_dp(polys[i], 1.5)] for i in order}
-    kind = {i: _heading(polys[i]) for i in order}  # 横折 counts as 横
-    out = list(order)
-    for v in [i for i in order if kind[i] == "D"]:
-        crossers = [
-            h for h in out if h != v and kind[h] == "R" and _crossing(simple[v], simple[h], margin)
-        ]
-        if not crossers:
-            continue
-        last = max(out.index(h) for h in crossers)
-        if out.index(v) < last:
-            out.remove(v)
-            out.insert(last, v)
-    return out
-
-
-def _heading(pts: np.ndarray) -> str:
-    """Compass class over the first 40% of a stroke: past the brush head, before a turn."""
-    return direction_class(_point_at(pts, 0.4 * _length(pts)) - pts[0])
-
-
-def _vertical_first(order: list[int], polys: list[np.ndarray], near: float) -> list[int]:
-    """Where a 横 and a 竖 start together, the 竖 goes first (口, 日: 竖, then 横折)."""
-    out = list(order)
-    for k in range(len(out) - 1):
-        a, b = polys[out[k]], polys[out[k + 1]]
-        if np.hypot(*(a[0] - b[0])) <= near and _heading(a) == "R" and _heading(b) == "D":
-            out[k], out[k + 1] = out[k + 1], out[k]
-    return out
-
-
-def order_strokes(polys: list[np.ndarray], height: float) -> list[np.ndarray]:
-    """Hanzi order: components top → bottom, then left → right, then bands within each.
-
-    Components come from recursive cuts: a horizontal line no stroke crosses (tolerating
-    ``CUT_TOL``·height of overlap) splits top from bottom, else a vertical one left from right;
-    strokes that no line separates are ordered by :func:`_bands`.
-    """
-    tol = CUT_TOL * height
-    dense = {i: resample_polyline(p, 1.0) for i, p in enumerate(polys)}
-
-    def rec(items: list[int]) -> list[int]:
-        if len(items) <= 1:
-            return items
-        cost_h, by_y = _cut(items, dense, 1, tol)
-        cost_v, by_x = _cut(items, dense, 0, tol)
-        if math.isfinite(cost_h) or math.isfinite(cost_v):
-            groups = by_y if cost_h <= cost_v else by_x
-            return [i for grp in groups for i in rec(grp)]
-        order = _bands(items, polys, height)
-        order = _vertical_first(order, polys, NEAR * height)
-        return _cross_first(order, polys, NEAR * height)
-
-    return [polys[i] for i in rec(list(range(len(polys))))]
 
 
 def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
@@ -439,25 +191,18 @@ def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
         if closed:
             pts = open_ring(pts)
         elif len(pts) > 1:
-            r0, r1 = _radius(dt, pts[0]), _radius(dt, pts[-1])
+            r0, r1 = radius_at(dt, pts[0]), radius_at(dt, pts[-1])
             pts = extend_to_edge(extend_to_edge(pts, m, True, r0), m, False, r1)
         for piece in split_by_grammar(pts if closed else orient(pts), eps, min_piece):
             polys.append(orient(piece))
     for n in g.lone:  # a lone skeleton pixel: a dot
         c = g.centre[n]
-        r = _radius(dt, c)
+        r = radius_at(dt, c)
         polys.append(np.array([c - [r / 2, 0], c + [r / 2, 0]]))
     ys = np.nonzero(m.any(axis=1))[0]
     polys = order_strokes(polys, float(ys[-1] - ys[0] + 1))
     # Everything above works in pixel indices; the strokes live in continuous px.
-    return tuple(_shifted(fit(p, dt), 0.5) for p in polys)
-
-
-def _shifted(stroke: Stroke, d: float) -> Stroke:
-    def mv(p):
-        return (p[0] + d, p[1] + d)
-
-    return Stroke(tuple(replace(s, p0=mv(s.p0), p1=mv(s.p1), p2=mv(s.p2)) for s in stroke.segments))
+    return tuple(translate(fit_polyline(p, dt), 0.5, 0.5) for p in polys)
 
 
 def decompose(grey: np.ndarray, *, source: str | None = None, fit: bool = False) -> Strokes:

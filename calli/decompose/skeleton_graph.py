@@ -12,9 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calli.decompose.polyline import direction, path_length, radius_at
+
 SPUR_K = 1.6
 JOIN_K = 1.5
-DIR_NEAR, DIR_FAR = 0.8, 2.8  # in stroke radii from the node
 MAX_TURN_DEG = 55.0
 MIN_SPECK_PX = 6
 _OFFS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -158,28 +159,6 @@ def _xy(path, g: _Graph, u: int, v: int) -> np.ndarray:
     return pts
 
 
-def _length(pts: np.ndarray) -> float:
-    if len(pts) < 2:
-        return 0.0
-    d = np.diff(pts, axis=0)
-    return float(np.hypot(d[:, 0], d[:, 1]).sum())
-
-
-def _arc(pts: np.ndarray) -> np.ndarray:
-    """Cumulative arc length at each point, starting at 0."""
-    out = np.zeros(len(pts))
-    if len(pts) > 1:
-        d = np.diff(pts, axis=0)
-        np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=out[1:])
-    return out
-
-
-def _radius(dt: np.ndarray, xy) -> float:
-    h, w = dt.shape
-    c, r = round(min(max(xy[0], 0), w - 1)), round(min(max(xy[1], 0), h - 1))
-    return float(dt[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2].max())
-
-
 def prune_spurs(g: _Graph, dt: np.ndarray) -> None:
     """Drop end-to-junction edges shorter than SPUR_K radii, shortest first, iterating."""
     changed = True
@@ -192,10 +171,10 @@ def prune_spurs(g: _Graph, dt: np.ndarray) -> None:
                 continue
             for end, other in ((e.u, e.v), (e.v, e.u)):
                 if not g.junction[end] and deg[end] == 1 and deg[other] >= 3:
-                    cands.append((_length(e.pts), i, end, other))
+                    cands.append((path_length(e.pts), i, end, other))
         for length, i, end, other in sorted(cands):
             e = g.edges[i]
-            if e.alive and deg[other] >= 3 and length < SPUR_K * _radius(dt, g.centre[other]):
+            if e.alive and deg[other] >= 3 and length < SPUR_K * radius_at(dt, g.centre[other]):
                 e.alive = False
                 deg[end] -= 1
                 deg[other] -= 1
@@ -206,7 +185,7 @@ def prune_spurs(g: _Graph, dt: np.ndarray) -> None:
                 e.alive
                 and e.u == e.v
                 and g.junction[e.u]
-                and _length(e.pts) < 4 * _radius(dt, g.centre[e.u])
+                and path_length(e.pts) < 4 * radius_at(dt, g.centre[e.u])
             ):
                 e.alive = False
                 changed = True
@@ -223,12 +202,12 @@ def merge_junctions(g: _Graph, dt: np.ndarray) -> None:
             n = parent[n]
         return n
 
-    for e in sorted((e for e in g.edges if e.alive), key=lambda e: _length(e.pts)):
+    for e in sorted((e for e in g.edges if e.alive), key=lambda e: path_length(e.pts)):
         if e.u == e.v or not (g.junction[e.u] and g.junction[e.v]):
             continue
         ru, rv = root(e.u), root(e.v)
-        reach = JOIN_K * max(_radius(dt, g.centre[e.u]), _radius(dt, g.centre[e.v]))
-        if ru != rv and _length(e.pts) <= reach:
+        reach = JOIN_K * max(radius_at(dt, g.centre[e.u]), radius_at(dt, g.centre[e.v]))
+        if ru != rv and path_length(e.pts) <= reach:
             parent[rv] = ru
             e.alive = False
     groups: dict[int, list[int]] = {}
@@ -254,20 +233,6 @@ def _away(g: _Graph, he: tuple[int, int]) -> np.ndarray:
     return e.pts if he[1] == 0 else e.pts[::-1]
 
 
-def _point_at(pts: np.ndarray, s: float) -> np.ndarray:
-    d = _arc(pts)
-    s = min(s, d[-1])
-    return np.array([np.interp(s, d, pts[:, 0]), np.interp(s, d, pts[:, 1])])
-
-
-def _direction(pts: np.ndarray, r: float) -> np.ndarray:
-    total = _length(pts)
-    near, far = min(DIR_NEAR * r, 0.3 * total), min(DIR_FAR * r + 3.0, total)
-    v = _point_at(pts, far) - _point_at(pts, near)
-    n = np.hypot(*v)
-    return v / n if n > 1e-9 else np.array([1.0, 0.0])
-
-
 def pair_branches(g: _Graph, dt: np.ndarray) -> dict:
     """Half-edge → half-edge it continues into, at every node."""
     link: dict = {}
@@ -277,8 +242,8 @@ def pair_branches(g: _Graph, dt: np.ndarray) -> dict:
             continue
         if len(hes) < 3:
             continue
-        r = max(_radius(dt, g.centre[n]), 1.0)
-        dirs = [_direction(_away(g, he), r) for he in hes]
+        r = max(radius_at(dt, g.centre[n]), 1.0)
+        dirs = [direction(_away(g, he), r) for he in hes]
         cands = []
         for i in range(len(hes)):
             for j in range(i + 1, len(hes)):

@@ -1,0 +1,186 @@
+"""Polylines: lengths, directions, Douglas–Peucker, orientation, and the Bézier fit of a stroke.
+
+Shared by the skeleton, the shared finish and anything else that turns a centreline polyline
+into a calli stroke. Points are (x, y) in pixel indices unless a function says otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from calli.formats import Segment, Stroke
+from calli.geometry import polyline_to_stroke, resample_polyline
+
+DIR_NEAR, DIR_FAR = 0.8, 2.8  # where a branch's direction is measured, in stroke radii
+FLAT_DEG = 30.0  # a chord this close to horizontal is written left to right
+FIT_TOL_PX = 1.0
+WIDTH_TOL_PX = 1.0
+_CHUNK = 16  # most points per Bézier segment
+
+
+def path_length(pts: np.ndarray) -> float:
+    """Total length of a polyline."""
+    if len(pts) < 2:
+        return 0.0
+    d = np.diff(pts, axis=0)
+    return float(np.hypot(d[:, 0], d[:, 1]).sum())
+
+
+def cumulative_length(pts: np.ndarray) -> np.ndarray:
+    """Cumulative arc length at each point, starting at 0."""
+    out = np.zeros(len(pts))
+    if len(pts) > 1:
+        d = np.diff(pts, axis=0)
+        np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=out[1:])
+    return out
+
+
+def radius_at(dt: np.ndarray, xy) -> float:
+    """The largest distance-transform value in the 3×3 pixels around a point: the ink's radius."""
+    h, w = dt.shape
+    c, r = round(min(max(xy[0], 0), w - 1)), round(min(max(xy[1], 0), h - 1))
+    return float(dt[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2].max())
+
+
+def point_at(pts: np.ndarray, s: float) -> np.ndarray:
+    """The point at arc length s (clamped to the end)."""
+    d = cumulative_length(pts)
+    s = min(s, d[-1])
+    return np.array([np.interp(s, d, pts[:, 0]), np.interp(s, d, pts[:, 1])])
+
+
+def direction(
+    pts: np.ndarray, r: float, near_k: float = DIR_NEAR, far_k: float = DIR_FAR
+) -> np.ndarray:
+    """Unit direction of a polyline from its first point, measured between near_k·r and far_k·r."""
+    total = path_length(pts)
+    near, far = min(near_k * r, 0.3 * total), min(far_k * r + 3.0, total)
+    v = point_at(pts, far) - point_at(pts, near)
+    n = np.hypot(*v)
+    return v / n if n > 1e-9 else np.array([1.0, 0.0])
+
+
+def douglas_peucker(pts: np.ndarray, eps: float) -> list[int]:
+    """Douglas–Peucker vertex indices (first and last included)."""
+    keep = {0, len(pts) - 1}
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, b = pts[i], pts[j]
+        ab = b - a
+        n = np.hypot(*ab)
+        rel = pts[i + 1 : j] - a
+        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / n if n > 1e-9 else np.hypot(*rel.T)
+        k = int(np.argmax(d))
+        if d[k] > eps:
+            keep.add(i + 1 + k)
+            stack += [(i, i + 1 + k), (i + 1 + k, j)]
+    return sorted(keep)
+
+
+_CLASSES = [(-40, "R"), (25, "DR"), (70, "D"), (110, "DL"), (165, "L")]
+
+
+def direction_class(v: np.ndarray) -> str:
+    """Compass class of a direction in image axes (y down): R, DR, D, DL, L, UL, U, UR."""
+    a = math.degrees(math.atan2(v[1], v[0]))
+    if a >= 165 or a < -165:
+        return "L"
+    if a < -110:
+        return "UL"
+    if a < -70:
+        return "U"
+    if a < -40:
+        return "UR"
+    name = "R"
+    for lo, c in _CLASSES:
+        if a >= lo:
+            name = c
+    return name
+
+
+def orient(pts: np.ndarray) -> np.ndarray:
+    """Start at the top end, or at the left end when the chord is near horizontal."""
+    d = pts[-1] - pts[0]
+    flat = abs(d[1]) <= math.tan(math.radians(FLAT_DEG)) * abs(d[0])
+    return pts[::-1] if (d[0] < 0 if flat else d[1] < 0) else pts
+
+
+def extend_to_edge(pts: np.ndarray, mask: np.ndarray, at_start: bool, r: float) -> np.ndarray:
+    """Continue a free end along its direction until it leaves the ink (at most 2 radii)."""
+    p = pts[::-1] if not at_start else pts
+    d = direction(p, max(r, 1.0) * 0.5)  # points into the stroke
+    h, w = mask.shape
+    q, step = p[0].copy(), 0
+    while step < 2 * r + 2:
+        nxt = q - d
+        c, rr = round(nxt[0]), round(nxt[1])
+        if not (0 <= c < w and 0 <= rr < h) or not mask[rr, c]:
+            break
+        q, step = nxt, step + 1
+    if step == 0:
+        return pts
+    tip = p[0] - d * max(step - 1.0, 0.5)  # stay a pixel inside: the disc adds the rest
+    return np.vstack([tip, pts]) if at_start else np.vstack([pts, tip])
+
+
+def _quad(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Closed-form least-squares control point at chord-length parameters (ends fixed).
+
+    The error of each point is its distance to the curve at its own parameter, an upper bound
+    of the true distance: cheap, and safe for deciding where to split.
+    """
+    p0, p2 = pts[0], pts[-1]
+    if len(pts) < 3:
+        return p0, (p0 + p2) / 2, p2, np.zeros(len(pts))
+    d = cumulative_length(pts)
+    t = d / d[-1] if d[-1] > 0 else np.linspace(0.0, 1.0, len(pts))
+    u = 1.0 - t
+    a = 2.0 * u * t
+    rhs = pts - np.outer(u * u, p0) - np.outer(t * t, p2)
+    den = float(a @ a)
+    p1 = (a @ rhs) / den if den > 1e-12 else (p0 + p2) / 2
+    curve = np.outer(u * u, p0) + np.outer(a, p1) + np.outer(t * t, p2)
+    return p0, p1, p2, np.hypot(*(curve - pts).T)
+
+
+def fit_polyline(pts: np.ndarray, dt: np.ndarray) -> Stroke:
+    """Quadratic Béziers through a polyline, full widths 2·DT along it.
+
+    Pieces of at most ``_CHUNK`` points are split at their worst point until each fits within
+    ``FIT_TOL_PX`` and its widths vary linearly within ``WIDTH_TOL_PX`` (a dot is fat in the
+    middle). :func:`_quad` is closed form: the general fitter in geometry re-projects and costs
+    about 50× more, too much for a baseline meant to be fast.
+    """
+    from scipy.ndimage import map_coordinates
+
+    if len(pts) >= 5:
+        sm = pts.copy()
+        sm[1:-1] = (pts[:-2] + pts[1:-1] + pts[2:]) / 3.0
+        pts = sm
+    pts = resample_polyline(pts, 3.0)
+    widths = 2.0 * map_coordinates(dt, [pts[:, 1], pts[:, 0]], order=1, mode="nearest")
+    widths = np.maximum(widths, 1.5)
+    if len(pts) < 2:
+        return polyline_to_stroke(pts, widths, tol_px=1.0)
+    segs: list[Segment] = []
+
+    def rec(i: int, j: int) -> None:
+        p0, p1, p2, err = _quad(pts[i : j + 1])
+        lerp = np.linspace(widths[i], widths[j], j - i + 1)
+        bad = np.maximum(err / FIT_TOL_PX, np.abs(widths[i : j + 1] - lerp) / WIDTH_TOL_PX)
+        if j - i <= 1 or (bad.max() <= 1.0 and j - i <= _CHUNK):
+            segs.append(
+                Segment(tuple(p0), tuple(p1), tuple(p2), float(widths[i]), float(widths[j]))
+            )
+            return
+        k = i + 1 + int(np.argmax(bad[1:-1])) if bad.max() > 1.0 else (i + j) // 2
+        rec(i, k)
+        rec(k, j)
+
+    rec(0, len(pts) - 1)
+    return Stroke(tuple(segs))
