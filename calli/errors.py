@@ -13,6 +13,12 @@ class InputError(CalliError):
     """A file, image or argument that calli cannot use (missing, empty, corrupt, wrong type)."""
 
 
+class UsageError(InputError):
+    """Options that contradict each other or name nothing calli knows (exit code 2)."""
+
+    exit_code = 2
+
+
 class FormatError(InputError):
     """A calli JSON file that fails validation. ``path`` is the JSON path of the first bad field."""
 

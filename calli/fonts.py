@@ -7,7 +7,6 @@ one coordinate frame (for the AR PL fonts this is exactly the hanzi-writer-data 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -80,35 +79,46 @@ def charset(name: str, font_path: Path) -> list[str]:
     raise InputError(f"unknown charset {name!r}; choose gb2312 or all")
 
 
-def _load_font(font_path: Path, size: int):
+def load_font(font_path: str | Path, size: int, index: int = 0):
+    """A Pillow font at ``size`` px per em (``index``: the face inside a .ttc)."""
     from PIL import ImageFont
 
     try:
-        return ImageFont.truetype(str(font_path), size)
+        return ImageFont.truetype(str(font_path), size, index=index)
     except OSError:
         raise InputError(f"{font_path}: not a readable font") from None
 
 
-def render_glyph(font, char: str, size: int = 256) -> np.ndarray:
-    """One character as float grey [0, 1] (white paper, black ink), em box on the canvas."""
+def render_glyph(
+    font, char: str, size: int = 256, baseline_frac: float | None = None
+) -> np.ndarray:
+    """One character as float grey [0, 1] (white paper, black ink), em box on the canvas.
+
+    The baseline sits at ``baseline_frac`` of the height: by default ascent / (ascent + descent)
+    of the font, so every glyph of a font shares one frame.
+    """
     from PIL import Image, ImageDraw
 
-    ascent, descent = font.getmetrics()
-    baseline = size * ascent / max(ascent + descent, 1)
+    if baseline_frac is None:
+        ascent, descent = font.getmetrics()
+        baseline_frac = ascent / max(ascent + descent, 1)
     img = Image.new("L", (size, size), 255)
-    ImageDraw.Draw(img).text((0, baseline), char, font=font, fill=0, anchor="ls")
+    ImageDraw.Draw(img).text((0, size * baseline_frac), char, font=font, fill=0, anchor="ls")
     return np.asarray(img, dtype=np.float32) / 255.0
 
 
-def glyphs(font_path: Path, chars: list[str], size: int = 256) -> Iterator[tuple[str, np.ndarray]]:
-    """(char, image) for each character; characters the font lacks are reported as InputError."""
-    font = _load_font(font_path, size)
-    have = covered_chars(font_path)
-    for ch in chars:
-        if ch not in have:
-            yield ch, InputError(f"{font_path.name}: has no glyph for {ch!r} (U+{ord(ch):04X})")
-            continue
-        yield ch, render_glyph(font, ch, size)
+def render_char(font_path: str | Path, char: str, size: int = 256, index: int = 0) -> np.ndarray:
+    """One character, black on white, uint8 (size, size), in the hanzi-writer box.
+
+    The baseline sits at ``900·size/1024`` and the pen starts at x = 0, so a font with 1024
+    units per em and ascender 900 (every Arphic font) maps by ``px = X·size/1024``,
+    ``py = (900 − Y)·size/1024``: the frame of hanzi-writer-data and of the benchmark.
+    """
+    from calli.sources import ASCENDER, EM_UNITS
+
+    font = load_font(font_path, size, index)
+    grey = render_glyph(font, char, size, baseline_frac=ASCENDER / EM_UNITS)
+    return np.round(grey * 255).astype(np.uint8)
 
 
 def glyph_name(char: str) -> str:

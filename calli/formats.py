@@ -57,6 +57,8 @@ class Provenance:
     weights: str | None = None
     calli_version: str = __version__
     source: str | None = None
+    ink_coverage: float | None = None  # share of the glyph's ink the strokes draw, 0–1
+    fallback: str | None = None  # why the method fell back to another one, if it did
 
 
 @dataclass(frozen=True)
@@ -371,6 +373,8 @@ def _prov(doc: dict) -> Provenance:
         weights=p.get("weights"),
         calli_version=p.get("calli_version", "unknown"),
         source=p.get("source"),
+        ink_coverage=p.get("ink_coverage"),
+        fallback=p.get("fallback"),
     )
 
 
@@ -472,14 +476,13 @@ def _glyph_doc(png: bytes | None) -> dict:
 
 
 def _prov_doc(p: Provenance) -> dict:
-    return {
-        "provenance": {
-            "method": p.method,
-            "weights": p.weights,
-            "calli_version": p.calli_version,
-            "source": p.source,
-        }
-    }
+    doc = {"method": p.method, "weights": p.weights, "calli_version": p.calli_version}
+    doc["source"] = p.source
+    if p.ink_coverage is not None:
+        doc["ink_coverage"] = p.ink_coverage
+    if p.fallback is not None:
+        doc["fallback"] = p.fallback
+    return {"provenance": doc}
 
 
 def to_dict(obj: CalliFile) -> dict:

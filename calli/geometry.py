@@ -169,6 +169,35 @@ def translate(stroke: Stroke, dx: float, dy: float) -> Stroke:
     return transform_stroke(stroke, 1.0, dx, dy)
 
 
+STAMP_SHIFT = 4  # fractional bits of the disc centres and radii cv2 draws (1/16 px)
+
+
+def stamp_discs(img: np.ndarray, xyw: np.ndarray, scale: float = 1.0, value=1) -> None:
+    """Fill a disc of full width w at every (x, y, w) of ``xyw`` (px, pixel centres at i + 0.5)
+    onto ``img``, scaled by ``scale``: the one place calli stamps a centreline's discs."""
+    import cv2
+
+    one = 1 << STAMP_SHIFT
+    colour = value if isinstance(value, tuple) else (value,) * 3
+    for x, y, w in np.asarray(xyw, float)[:, :3]:
+        r = max(w * scale / 2.0, 0.5)
+        centre = (round((x * scale - 0.5) * one), round((y * scale - 0.5) * one))
+        cv2.circle(img, centre, round(r * one), colour, -1, cv2.LINE_8, STAMP_SHIFT)
+
+
+def strokes_mask(strokes: Strokes, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """The pixels whose centres lie inside the strokes' discs: (H, W) bool at the canvas size.
+
+    A fast 1× twin of ``calli.render.ink(strokes) > 0.5`` (no supersampling), for decisions
+    made per stroke inside the decomposer.
+    """
+    h, w = shape or (strokes.canvas.height_px, strokes.canvas.width_px)
+    img = np.zeros((h, w), np.uint8)
+    for s in strokes.strokes:
+        stamp_discs(img, sample_stroke(s, step_px=1.0))
+    return img > 0
+
+
 def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:
     """x0, y0, x1, y1 of all control points, widened by half the widths."""
     arrs = [segment_array(s) for s in strokes.strokes if s.segments]

@@ -166,10 +166,11 @@ def test_outline_polygons_follow_the_box_mapping():
 
 
 def test_missing_client_is_one_clear_line(tmp_path, monkeypatch):
+    from calli import sources
     from calli.errors import CalliError
 
     with pytest.raises(CalliError, match="is not installed"):
-        build._run(["calli-no-such-tool-xyz"], tmp_path, "hint")
+        sources._run(["calli-no-such-tool-xyz"], tmp_path, "hint")
 
 
 @pytest.mark.skipif(

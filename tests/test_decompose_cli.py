@@ -105,7 +105,7 @@ def test_font_option_errors(tmp_path):
 
 def test_unknown_method():
     res = run("decompose", str(YONG), "--method", "magic")
-    assert res.exit_code == 1 and "unknown method" in res.stderr
+    assert res.exit_code == 2 and "unknown method" in res.stderr
 
 
 def _tiny_font(path):
@@ -204,7 +204,7 @@ def test_model_batch_chunk_with_a_bad_image_fails_it_alone(tmp_path):
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["-m", "skeleton", "--order", "drawn"], "no drawing order"),
+        (["-m", "skeleton", "--order", "drawn"], "needs -m model"),
         (["-m", "model", "--order", "x"], "unknown order"),
     ],
 )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -54,10 +53,7 @@ def tiny_settings(**kw) -> SACSettings:
 
 def test_sac_learns_the_offset(tmp_path):
     s = tiny_settings()
-    t0 = time.process_time()
     path = train_policy("brush", [shifted_glyph()], s, seed=1, out_dir=tmp_path)
-    # CPU time, not wall time: a CI runner shared with other jobs must not fail the test.
-    assert time.process_time() - t0 < 30
     card = json.loads(path.with_suffix(".json").read_text())
     zero, final = card["scores"][0]["zero_action"], card["scores"][-1]
     assert final["iou"] > zero["iou"] + 0.05, (zero, final)

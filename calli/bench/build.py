@@ -33,156 +33,45 @@ import argparse
 import bz2
 import hashlib
 import json
-import os
 import re
-import shutil
 import struct
-import subprocess
 import sys
-import tarfile
 import tempfile
 import zlib
 from collections.abc import Iterable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from calli.errors import CalliError
+from calli.fonts import render_char
+from calli.sources import (
+    ASCENDER,
+    EM_UNITS,
+    FONTS,
+    HW_PACKAGE,
+    HW_VERSION,
+    ensure_deb,
+    ensure_font,
+    hanzi_writer_dir,
+)
 
 SET_NAME = "kaiti200"
 SIZE_PX = 256
 N_BENCH = 200
 TRAIN_SIZES = (500, 1000, 2000, 5000)
 SEED = "calli-kaiti200-v1"
-HW_PACKAGE, HW_VERSION = "hanzi-writer-data", "2.0.1"
 UNICODE_PACKAGE, UNICODE_VERSION = "unicode-data", "15.0.0-1"
-EM_UNITS, ASCENDER = 1024, 900
 #: The least IoU between a rendered benchmark glyph (ink = grey < 128) and its filled
 #: hanzi-writer outlines (pixel centres inside). Measured: mean 0.997, min 0.989 over kaiti200,
 #: so the outlines are the font's own and the mapping is exact; below this, something broke.
 MIN_OUTLINE_IOU = 0.97
 
 
-@dataclass(frozen=True)
-class FontSpec:
-    package: str  # Debian package
-    version: str  # pinned Debian version
-    path: str  # font file inside the package
-    family: str
-    index: int = 0  # face inside a .ttc
-
-
-FONTS: dict[str, FontSpec] = {
-    "kaiti": FontSpec(
-        "fonts-arphic-gkai00mp",
-        "2.11-16",
-        "usr/share/fonts/truetype/arphic-gkai00mp/gkai00mp.ttf",
-        "AR PL KaitiM GB",
-    ),
-    "ukai": FontSpec(
-        "fonts-arphic-ukai",
-        "0.2.20080216.2-5",
-        "usr/share/fonts/truetype/arphic/ukai.ttc",
-        "AR PL UKai CN",
-    ),
-}
 LICENCE_IN_FONT_PACKAGE = "usr/share/doc/fonts-arphic-gkai00mp/license/english/ARPHICPL.TXT.gz"
 
 
 # --------------------------------------------------------------------------- fetching
-
-
-def cache_dir() -> Path:
-    """Where downloads are kept: ``$CALLI_CACHE`` or ``~/.cache/calli``."""
-    root = os.environ.get("CALLI_CACHE")
-    path = Path(root) if root else Path.home() / ".cache" / "calli"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def _run(cmd: list[str], cwd: Path, hint: str) -> str:
-    """Run a client; a missing tool or a failure becomes one clear line."""
-    try:
-        proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=900)
-    except FileNotFoundError:
-        raise CalliError(f"`{cmd[0]}` is not installed; the builder needs it ({hint})") from None
-    except subprocess.TimeoutExpired:
-        raise CalliError(f"`{' '.join(cmd)}` took over 15 minutes ({hint})") from None
-    if proc.returncode != 0:
-        lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
-        last = lines[-1].strip() if lines else f"exit status {proc.returncode}"
-        raise CalliError(f"`{' '.join(cmd)}` failed: {last} ({hint})")
-    return proc.stdout
-
-
-def ensure_deb(package: str, version: str) -> Path:
-    """The unpacked files of a pinned Debian package, downloaded once with ``apt-get download``."""
-    root = cache_dir() / "deb" / f"{package}_{version}"
-    stamp = root / ".complete"
-    if stamp.exists():
-        return root
-    debs = cache_dir() / "deb"
-    debs.mkdir(parents=True, exist_ok=True)
-    hint = "run `apt-get update` first, and check the network"
-    _run(["apt-get", "download", f"{package}={version}"], debs, hint)
-    found = sorted(debs.glob(f"{package}_*.deb"))
-    deb = next(
-        (d for d in found if d.name.startswith(f"{package}_{version.split(':')[-1]}_")), None
-    )
-    if deb is None:
-        raise CalliError(f"apt-get download {package}={version} wrote no .deb into {debs}")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{package}.", dir=debs))
-    _run(["dpkg-deb", "-x", str(deb), str(tmp)], debs, "dpkg-deb comes with dpkg")
-    shutil.rmtree(root, ignore_errors=True)
-    tmp.rename(root)
-    stamp.write_text(deb.name + "\n")
-    return root
-
-
-def ensure_npm(package: str, version: str) -> Path:
-    """The ``package/`` folder of a pinned npm package, fetched once with ``npm pack``."""
-    root = cache_dir() / "npm" / f"{package}-{version}"
-    stamp = root / ".complete"
-    if stamp.exists():
-        return root / "package"
-    dest = cache_dir() / "npm"
-    dest.mkdir(parents=True, exist_ok=True)
-    _run(["npm", "pack", f"{package}@{version}", "--silent"], dest, "check the network and npm")
-    tgz = dest / f"{package.lstrip('@').replace('/', '-')}-{version}.tgz"
-    if not tgz.exists():
-        raise CalliError(f"npm pack {package}@{version} wrote no {tgz.name} into {dest}")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{package}.", dir=dest))
-    with tarfile.open(tgz, "r:gz") as tar:
-        tar.extractall(tmp, filter="data")
-    shutil.rmtree(root, ignore_errors=True)
-    tmp.rename(root)
-    stamp.write_text(tgz.name + "\n")
-    return root / "package"
-
-
-def font_spec(name: str) -> FontSpec:
-    """A font by key ("kaiti", "ukai") or by family name, case-insensitive."""
-    key = name.strip().lower()
-    for k, spec in FONTS.items():
-        if key in (k, spec.family.lower(), spec.package):
-            return spec
-    known = ", ".join(f"{k} ({s.family})" for k, s in FONTS.items())
-    raise CalliError(f"unknown font {name!r}; known: {known}")
-
-
-def ensure_font(name: str = "kaiti") -> Path:
-    """The font file of "kaiti" (AR PL KaitiM GB) or "ukai" (AR PL UKai), fetched once."""
-    spec = font_spec(name)
-    path = ensure_deb(spec.package, spec.version) / spec.path
-    if not path.is_file():
-        raise CalliError(f"{spec.package} {spec.version} has no {spec.path}")
-    return path
-
-
-def hanzi_writer_dir() -> Path:
-    """The folder of ``<char>.json`` files of hanzi-writer-data 2.0.1."""
-    return ensure_npm(HW_PACKAGE, HW_VERSION)
 
 
 # --------------------------------------------------------------------------- sources
@@ -266,23 +155,6 @@ def select_training(
 
 
 # --------------------------------------------------------------------------- rendering
-
-
-def render_char(
-    font_path: str | Path, char: str, size: int = SIZE_PX, index: int = 0
-) -> np.ndarray:
-    """One character, black on white, uint8 (size, size), in the hanzi-writer box.
-
-    The baseline sits at ``900·size/1024`` and the pen starts at x = 0, so a font with 1024
-    units per em and ascender 900 (every Arphic font) maps by ``px = X·size/1024``,
-    ``py = (900 − Y)·size/1024``.
-    """
-    from PIL import Image, ImageDraw, ImageFont
-
-    font = ImageFont.truetype(str(font_path), size=size, index=index)
-    img = Image.new("L", (size, size), 255)
-    ImageDraw.Draw(img).text((0, ASCENDER * size / EM_UNITS), char, font=font, fill=0, anchor="ls")
-    return np.asarray(img, dtype=np.uint8).copy()
 
 
 def to_px(points, size: int = SIZE_PX) -> np.ndarray:

@@ -2,8 +2,11 @@
 
 A method is any ``fn(image, glyph) -> Strokes``: ``image`` is the glyph's float grey picture
 (what a user would give), ``glyph`` the ground truth (only the ``gt`` rows may look at it).
-``register("model", fn)`` adds one; ``gt``, ``sorted-gt``, ``skeleton`` and ``skeleton+fit`` are
-built in.
+``gt`` and ``sorted-gt`` are built in, ``register(name, fn)`` adds another, and every other name
+is a decompose spec (:mod:`calli.decompose.spec`: ``skeleton+fit``, ``model+fit+rules``,
+``model+fit:WEIGHTS`` …): the row is named by the spec's canonical form, which is also what the
+provenance of its strokes says. A spec's decomposer gets the glyph's character, as a font
+converter would (methods that do not use it ignore it).
 
 Cost is measured warm and in-process: each method first runs once on the first glyph, untimed
 (imports, caches, JIT), then every glyph is timed with ``time.perf_counter`` around the call
@@ -54,16 +57,24 @@ def register(name: str, fn: Method) -> None:
     METHODS[name] = fn
 
 
-def _skeleton(image: np.ndarray, glyph: gt.Glyph, fit: bool = False) -> Strokes:
-    from calli.decompose.skeleton import decompose
-
-    return decompose(image, source=f"{glyph.set_name}/{glyph.path.name}", fit=fit)
-
-
 register("gt", lambda image, glyph: gt.gt_strokes(glyph))
 register("sorted-gt", lambda image, glyph: gt.sorted_strokes(glyph))
-register("skeleton", _skeleton)
-register("skeleton+fit", lambda image, glyph: _skeleton(image, glyph, fit=True))
+
+
+def resolve(name: str) -> tuple[str, Method]:
+    """A row's canonical name and its method: a registered one, or a decompose spec."""
+    if name in METHODS:
+        return name, METHODS[name]
+    from calli.decompose.methods import make
+    from calli.decompose.spec import DecomposeSpec
+
+    spec = DecomposeSpec.parse(name)
+    run = make(spec)
+
+    def fn(image: np.ndarray, glyph: gt.Glyph) -> Strokes:
+        return run(image, source=f"{glyph.set_name}/{glyph.path.name}", char=glyph.char)
+
+    return str(spec), fn
 
 
 @dataclass
@@ -101,9 +112,7 @@ def run_method(
     name: str, glyphs: list[gt.Glyph], progress: Callable[[str, int, int], None] | None = None
 ) -> MethodResult:
     """One method over the glyphs: strokes, per-glyph metrics, timing and peak memory."""
-    if name not in METHODS:
-        raise InputError(f"unknown method {name!r}; available: {', '.join(sorted(METHODS))}")
-    fn = METHODS[name]
+    name, fn = resolve(name)
     if glyphs:
         fn(glyphs[0].image, glyphs[0])  # warm-up, untimed
     results, strokes = [], []
@@ -131,13 +140,36 @@ def run_bench(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Report:
     """Every method over the (first ``limit`` glyphs of the) set. ``progress(method, i, n)``."""
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise InputError(f"unknown method {unknown[0]!r}; available: {', '.join(sorted(METHODS))}")
+    from calli.decompose.spec import DecomposeSpec
+
+    for m in methods:  # every name checked before any work
+        if m not in METHODS:
+            DecomposeSpec.parse(m)
     if limit is not None and limit < 1:
         raise InputError("--limit must be at least 1")
     glyphs = gt.load_set(set_name, limit)
     return Report(set_name, len(glyphs), [run_method(m, glyphs, progress) for m in methods], glyphs)
+
+
+def evaluate_weights(weights: Path, limit: int | None = None) -> dict:
+    """Scores of decomposer weights on kaiti200 (``model+fit``), decomposed in one batch: the
+    ``evaluate`` callback that ``calli train decompose`` gives the trainer.
+
+    Timing is warm and batched, which is how the model is meant to run on many glyphs;
+    per-call figures come from bench/decompose_speed.py.
+    """
+    from calli.decompose.methods import make
+    from calli.decompose.spec import DecomposeSpec
+
+    run = make(DecomposeSpec("model", fit=True, weights=str(weights)))
+    glyphs = gt.load_set(limit=limit)
+    run.batch([glyphs[0].image])  # warm-up
+    t0 = time.perf_counter()
+    preds = run.batch([g.image for g in glyphs])
+    ms = (time.perf_counter() - t0) / len(glyphs) * 1e3
+    row = aggregate([evaluate(p, g) for p, g in zip(preds, glyphs, strict=True)])
+    row["ms_per_glyph"] = ms
+    return row
 
 
 # --------------------------------------------------------------------------- output

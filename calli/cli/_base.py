@@ -59,12 +59,19 @@ def handled():
         yield
     except typer.Exit:
         raise
+    except typer.BadParameter as e:  # an option value checked inside the command
+        if state.debug:
+            raise
+        raise fail(e.format_message(), 2) from None
     except CalliError as e:
         if state.debug:
             raise
         raise fail(str(e), e.exit_code) from None
     except KeyboardInterrupt:
         raise fail("interrupted", 130) from None
+    except BrokenPipeError:  # `calli … | head`: the reader left; end quietly, as cat does
+        _quiet_stdout()
+        raise typer.Exit(141) from None
     except (OSError, ValueError) as e:
         if state.debug:
             raise
@@ -75,6 +82,27 @@ def handled():
         raise fail(
             f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)"
         ) from None
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush cannot fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def _silence_others() -> None:
+    """--quiet: third-party warnings and log records (fontTools' "too much 'glyf' table
+    data", numba, tianshou) stay off stderr too."""
+    import logging
+    import warnings
+
+    warnings.simplefilter("ignore")
+    logging.disable(logging.WARNING)
 
 
 def _version(value: bool) -> None:
@@ -99,6 +127,8 @@ def _main(
 ) -> None:
     state.debug = debug
     state.quiet = quiet
+    if quiet:
+        _silence_others()
 
 
 # --------------------------------------------------------------------------- helpers

@@ -52,6 +52,7 @@ def train_decompose(
     with handled():
         from dataclasses import replace
 
+        from calli.bench import run as bench_run
         from calli.decompose.train import TrainConfig, train
         from calli.record import Recorder
 
@@ -72,6 +73,7 @@ def train_decompose(
                 progress=step,
                 recorder=rec if rec.enabled else None,
                 max_minutes=minutes,
+                evaluate=lambda w: bench_run.evaluate_weights(w, limit=cfg.eval_limit),
             )
         log(f"weights: {path}")
 
@@ -86,6 +88,9 @@ def train_refine(
         Path | None, typer.Option("--config", help="SACSettings JSON (default: the recipe).")
     ] = None,
     manifest: Annotated[str, typer.Option("--manifest", help="Training manifest.")] = "train_1000",
+    coarse: Annotated[
+        str, typer.Option("--coarse", help="Decompose spec that gives the coarse strokes.")
+    ] = "skeleton",
     glyphs: Annotated[int | None, typer.Option("--glyphs", min=1, help="Use the first N.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     minutes: Annotated[float | None, typer.Option("--minutes", min=0.05)] = None,
@@ -96,6 +101,7 @@ def train_refine(
         import json
         from dataclasses import replace
 
+        from calli.decompose.methods import make
         from calli.refine.sac import SACSettings, train_policy, training_glyphs
 
         raw = json.loads(_read_text(config)) if config else {}
@@ -105,8 +111,10 @@ def train_refine(
         settings = SACSettings(**raw)
         if steps:
             settings = replace(settings, total_steps=steps)
-        log(f"decomposing the {manifest} glyphs (cached in {out / 'coarse'}) …")
-        data = training_glyphs(manifest, glyphs, cache=out / "coarse")
+        decomposer = make(coarse)
+        log(f"decomposing the {manifest} glyphs with {decomposer.spec} …")
+        cache = out / "coarse" / decomposer.spec.name
+        data = training_glyphs(decomposer, manifest, glyphs, cache=cache)
         with _progress_bar(f"train {tool}", settings.total_steps) as step:
             path = train_policy(
                 tool, data, settings, seed, out / tool, progress=step, max_minutes=minutes
@@ -130,8 +138,9 @@ def bench(
         typer.Option(
             "--method",
             "-m",
-            help="gt, sorted-gt, skeleton, skeleton+fit, model, model-nofit, model-rules"
-            " (writing-rule order), or any model one with :WEIGHTS (repeatable).",
+            help="gt, sorted-gt, or a decompose spec: skeleton, skeleton+fit, model,"
+            " model+fit, model+fit+rules (writing-rule order), model+fit:WEIGHTS (repeatable)."
+            "  [default: skeleton+fit, skeleton, model+fit, gt]",
         ),
     ] = None,
     set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",
@@ -157,12 +166,7 @@ def bench(
         from calli.bench import run as bench_run
         from calli.io import write_atomic
 
-        methods = method or ["gt", "sorted-gt", "skeleton", "skeleton+fit", "model"]
-        for m in methods:
-            name, _, w = m.partition(":")
-            if name in ("model", "model-nofit", "model-rules"):
-                order = "rules" if name == "model-rules" else "drawn"
-                bench_run.register(m, _bench_model(w or None, name != "model-nofit", order))
+        methods = method or ["skeleton+fit", "skeleton", "model+fit", "gt"]
         for p in (output, sheet):
             if p is not None and not p.parent.is_dir():
                 raise fail(f"{p}: the folder {p.parent} does not exist")
@@ -183,13 +187,6 @@ def bench(
         if sheet:
             bench_run.contact_sheet(report, sheet)
             log(f"wrote {sheet}")
-
-
-def _bench_model(weights: str | None, fit: bool = True, order: str = "drawn"):
-    from calli.pipeline import decomposer
-
-    run = decomposer("model", weights, fit, order)
-    return lambda image, glyph: run(image, source=glyph.char)
 
 
 def _bench_with_progress(bench_run, methods, set_name, limit):

@@ -37,24 +37,32 @@ def decompose(
         typer.Option("--output", "-o", help="Output file, - for stdout, or a folder for a batch."),
     ] = "-",
     method: Annotated[
-        str, typer.Option("--method", "-m", help="model (learned) or skeleton (classical).")
-    ] = "default",
+        str,
+        typer.Option(
+            "--method",
+            "-m",
+            help="skeleton (classical) or model (learned), or a whole spec such as"
+            " model+fit+rules or model:WEIGHTS.",
+        ),
+    ] = "skeleton",
     weights: Annotated[
         str | None,
-        typer.Option("--weights", help="Model weights (.safetensors); default: shipped."),
+        typer.Option("--weights", help="Model weights (.safetensors)  [default: shipped]"),
     ] = None,
     fit: Annotated[
-        bool,
+        bool | None,
         typer.Option(
             "--fit/--no-fit",
-            help="Fit the strokes' geometry to the image.",
+            help="Fit the strokes' geometry to the image  [default: fit]",
+            show_default=False,
         ),
-    ] = True,
+    ] = None,
     order: Annotated[
         str | None,
         typer.Option(
             "--order",
-            help="Model only: drawn (the model's own order, default) or rules (writing rules).",
+            help="Model only: drawn (the model's own order) or rules (writing rules)"
+            "  [default: drawn]",
         ),
     ] = None,
     font: Annotated[
@@ -84,24 +92,31 @@ def decompose(
     """
     with handled():
         from calli import batch, fonts, formats
-        from calli.errors import InputError
-        from calli.pipeline import DEFAULT_METHOD, decomposer
+        from calli.decompose.methods import make
+        from calli.errors import InputError, UsageError
+        from calli.io import check_output
+        from calli.pipeline import spec_of
 
-        method = DEFAULT_METHOD if method == "default" else method
+        # A bare method name is fitted unless --no-fit; a spec string says it all itself.
+        bare = "+" not in method
+        spec = spec_of(method, weights, fit if fit is not None else (True if bare else None), order)
         if font is None and (text or charset):
-            raise InputError("--text and --charset go with --font")
+            raise UsageError("--text and --charset go with --font")
         if font is not None and inputs:
-            raise InputError("give images or --font, not both")
+            raise UsageError("give images or --font, not both")
         if font is not None and bool(text) == bool(charset):
-            raise InputError("with --font, give either --text or --charset")
+            raise UsageError("with --font, give either --text or --charset")
         inputs = inputs or (["-"] if font is None else [])
+        if len(inputs) == 1 and inputs[0] != "-" and not Path(inputs[0]).exists():
+            raise InputError(f"{inputs[0]}: no such file or folder")
         out = Path(output)
         single_font = font is not None and font.is_file() and text and len(text) == 1
         single_image = (
             font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
         )
         if (single_font or single_image) and not (output != "-" and out.is_dir()):
-            run = decomposer(method, weights, fit, order)
+            check_output(output, tuple(inputs))  # before the work, not after it
+            run = make(spec)
             if single_font:
                 job = batch.Job(f"{font.name}:{text}", out, font=font, char=text)
                 grey, source = batch.load_job_image(job, size), job.name
@@ -109,11 +124,12 @@ def decompose(
                 from calli.io import read_image
 
                 grey, source = read_image(inputs[0]), inputs[0]
+            char = text if single_font else None
             steps = None
-            if rerun and hasattr(run, "trace"):  # the model: log its steps too
-                strokes, steps = run.trace(grey, source=source)
+            if rerun:  # with the model, its steps too
+                strokes, steps = run.trace(grey, source=source, char=char)
             else:
-                strokes = run(grey, source=source)
+                strokes = run(grey, source=source, char=char)
             if rerun:
                 _record_decompose(strokes, grey, rerun, steps)
             from calli.io import write_atomic
@@ -139,7 +155,7 @@ def decompose(
         if not jobs:
             raise InputError("nothing to decompose: no image files found")
         out.mkdir(parents=True, exist_ok=True)
-        report = _run_with_progress(jobs, method, weights, fit, order, workers, resume)
+        report = _run_with_progress(jobs, spec, workers, resume)
         log(
             f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
             f"{len(report.failed)} failed → {out}"
@@ -150,7 +166,7 @@ def decompose(
             raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
 
 
-def _run_with_progress(jobs, method, weights, fit, order, workers, resume):
+def _run_with_progress(jobs, spec, workers, resume):
     from rich.progress import TextColumn, TimeRemainingColumn
 
     from calli.batch import run_batch
@@ -160,10 +176,7 @@ def _run_with_progress(jobs, method, weights, fit, order, workers, resume):
         task = bar.add_task("", total=len(jobs))
         return run_batch(
             jobs,
-            method,
-            weights,
-            fit=fit,
-            order=order,
+            str(spec),
             workers=workers,
             resume=resume,
             progress=lambda name: bar.update(task, advance=1, description=name[-40:]),

@@ -37,7 +37,7 @@ HERSHEY_FONTS = (
 
 def font_path(name: str = "kaiti") -> Path:
     """A Debian Kai font file ("kaiti": AR PL KaitiM GB, "ukai": AR PL UKai), fetched once."""
-    from calli.bench.build import ensure_font
+    from calli.sources import ensure_font
 
     return Path(ensure_font(name))
 
@@ -62,7 +62,8 @@ def glyph_bank(
     import cv2
 
     key = hashlib.sha1(("".join(chars) + "|".join(fonts) + str(size)).encode()).hexdigest()[:12]
-    from calli.bench.build import cache_dir, render_char
+    from calli.fonts import render_char
+    from calli.sources import cache_dir
 
     path = cache_dir() / "decompose" / f"glyphs_{key}.npy"
     if path.exists():

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import replace
 
 import numpy as np
 
@@ -65,7 +64,7 @@ from calli.decompose.skeleton_graph import (
     pixel_graph,
     prune_spurs,
 )
-from calli.formats import Provenance, Stroke, Strokes, encode_glyph
+from calli.formats import Stroke, Strokes
 from calli.geometry import translate
 
 CORNER_DEG = 40.0
@@ -206,21 +205,9 @@ def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
 
 
 def decompose(grey: np.ndarray, *, source: str | None = None, fit: bool = False) -> Strokes:
-    """Glyph image (any size, grey/RGB/RGBA, either polarity) → ordered strokes in its px.
+    """Glyph image (any size, grey/RGB/RGBA, either polarity) → ordered strokes in its px,
+    through the shared finish (``fit``: optimise the geometry against the glyph)."""
+    from calli.decompose.methods import make
+    from calli.decompose.spec import DecomposeSpec
 
-    ``fit``: optimise the strokes' geometry against the glyph (calli.decompose.fit).
-    """
-    from calli.decompose.preprocess import map_strokes_back, prepare
-
-    prep = prepare(grey)
-    work = Strokes(prep.canvas, decompose_skeleton(prep.mask))
-    if fit:
-        from calli.decompose.fit import fit_strokes
-
-        work = fit_strokes(work, prep.mask)
-    out = map_strokes_back(work, prep.transform, prep.canvas)
-    return replace(
-        out,
-        glyph_png=encode_glyph(prep.ink),
-        provenance=Provenance("skeleton+fit" if fit else "skeleton", source=source),
-    )
+    return make(DecomposeSpec("skeleton", fit=fit))(grey, source=source)

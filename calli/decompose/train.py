@@ -3,7 +3,9 @@
 Nothing here is specific to one run: ``train`` takes a phase, a ``TrainConfig``, a seed and an
 output folder, checkpoints every few minutes (safetensors for tensors, a JSON sidecar for the
 configs, the step and the metrics), resumes from the latest checkpoint, appends the loss curve
-to ``loss.csv``, logs sample reconstructions to Rerun, and evaluates on the benchmark at the end.
+to ``loss.csv``, logs sample reconstructions to Rerun, and at the end scores the final weights
+with the ``evaluate`` callback it is given (the CLI passes the benchmark's; this module never
+imports it).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from calli.decompose.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from calli.decompose.model import Decomposer, DecomposerConfig, n_params
 
 
@@ -57,59 +60,6 @@ class TrainConfig:
         return cls(**d)
 
 
-# --------------------------------------------------------------------------- checkpoints
-
-
-def save_checkpoint(path: Path, model: Decomposer, opt, img_loss, meta: dict) -> None:
-    """Tensors → ``path`` (.safetensors); configs, step and metrics → the .json beside it."""
-    from safetensors.torch import save_file
-
-    tensors = {f"model.{k}": v.detach().contiguous() for k, v in model.state_dict().items()}
-    if img_loss is not None:
-        tensors["loss.running"] = img_loss.running.detach().clone()
-    if opt is not None:
-        names = {id(p): n for n, p in model.named_parameters()}
-        for group in opt.param_groups:
-            for p in group["params"]:
-                for k, v in opt.state.get(p, {}).items():
-                    if torch.is_tensor(v):
-                        tensors[f"opt.{names[id(p)]}.{k}"] = (
-                            v.detach().contiguous().reshape(v.shape)
-                        )
-    tmp = path.with_suffix(".part")
-    save_file(tensors, str(tmp))
-    tmp.replace(path)
-    meta = {**meta, "model_config": json.loads(model.cfg.to_json())}
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=1, sort_keys=True))
-
-
-def load_checkpoint(path: Path, model: Decomposer | None = None, opt=None, img_loss=None):
-    """Rebuild (or fill) a model from a checkpoint; returns (model, meta)."""
-    from safetensors.torch import load_file
-
-    path = Path(path)
-    meta = json.loads(path.with_suffix(".json").read_text())
-    if model is None:
-        model = Decomposer(DecomposerConfig.from_json(meta["model_config"]))
-    tensors = load_file(str(path))
-    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
-    if img_loss is not None and "loss.running" in tensors:
-        img_loss.running.copy_(tensors["loss.running"])
-    if opt is not None:
-        params = dict(model.named_parameters())
-        for key, v in tensors.items():
-            if key.startswith("opt."):
-                name, k = key[4:].rsplit(".", 1)
-                state = opt.state[params[name]]
-                state[k] = v.clone()
-    return model, meta
-
-
-def latest_checkpoint(out_dir: Path) -> Path | None:
-    found = sorted(Path(out_dir).glob("ckpt-*.safetensors"))
-    return found[-1] if found else None
-
-
 # --------------------------------------------------------------------------- training
 
 
@@ -139,12 +89,14 @@ def train(
     progress: Callable[[int, int, dict], None] | None = None,
     recorder=None,
     max_minutes: float | None = None,
+    evaluate: Callable[[Path], dict] | None = None,
 ) -> Path:
     """Train one phase; returns the path of the final weights (``final.safetensors``).
 
     ``init_from`` initialises the model from another run's weights (phase 1 → phase 2) unless
     this run already has a checkpoint to resume. ``progress(it, total, logs)`` is called every
     ``log_every`` iterations; ``recorder`` is a calli.record.Recorder for sample images.
+    ``evaluate(weights) -> scores``, when given and the run is complete, goes into the card.
     """
     from calli.decompose.data import Sampler
     from calli.decompose.losses import ImageLoss, stroke_terms, total_loss
@@ -243,40 +195,10 @@ def train(
     final = out / "final.safetensors"
     card = {**meta_base, "iteration": it, "wall_s": round(wall, 1), "final_losses": logs}
     save_checkpoint(final, model, None, None, card)
-    if cfg.eval_at_end and it >= cfg.iterations:
-        scores = evaluate(final, limit=cfg.eval_limit)
+    if evaluate is not None and cfg.eval_at_end and it >= cfg.iterations:
+        scores = evaluate(final)
         card["benchmark"] = scores
         final.with_suffix(".json").write_text(
             json.dumps({**card, "model_config": json.loads(model.cfg.to_json())}, indent=1)
         )
     return final
-
-
-def evaluate(weights: Path, limit: int | None = None, threads: int | None = None) -> dict:
-    """Scores of a weights file on kaiti200 (calli.bench metrics), decomposed in one batch.
-
-    Timing is warm and batched (``decompose_batch`` over the whole set), which is how the model
-    is meant to run on many glyphs; per-call figures come from bench/decompose_speed.py.
-    """
-    from calli.bench.groundtruth import load_set
-    from calli.bench.metrics import aggregate
-    from calli.bench.metrics import evaluate as evaluate_one
-    from calli.decompose.infer import decompose_batch, load_model
-
-    if threads:
-        torch.set_num_threads(threads)
-    model = load_model(weights)
-    glyphs = load_set(limit=limit)
-    decompose_batch([glyphs[0].image], model)  # warm-up
-    t0 = time.perf_counter()
-    preds = decompose_batch([g.image for g in glyphs], model)
-    ms = (time.perf_counter() - t0) / len(glyphs) * 1e3
-    row = aggregate([evaluate_one(p, g) for p, g in zip(preds, glyphs, strict=True)])
-    row["ms_per_glyph"] = ms
-    row["threads"] = torch.get_num_threads()
-    return row
-
-
-def with_model(cfg: TrainConfig, **model_changes) -> TrainConfig:
-    """A copy of ``cfg`` whose model config has ``model_changes`` applied."""
-    return replace(cfg, model=replace(cfg.model, **model_changes))

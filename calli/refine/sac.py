@@ -467,24 +467,23 @@ def actor_fn(algo) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def training_glyphs(
+    decompose: Callable[[np.ndarray], Strokes],
     manifest: str = "train_1000",
     limit: int | None = None,
     font: str = "kaiti",
     cache: str | Path | None = None,
-    decompose: Callable | None = None,
 ) -> list[Strokes]:
-    """Coarse strokes of the manifest's glyphs, as the unsupervised decomposer gives them.
+    """Coarse strokes of the manifest's glyphs, as a decomposer gives them.
 
     Training never sees ground-truth medians: each character is rendered from the font and
-    decomposed by ``decompose(grey) -> Strokes`` (default: the classical skeleton baseline).
+    decomposed by ``decompose(grey) -> Strokes`` (the shipped policies: the skeleton, unfitted).
     Results are cached as calli.strokes files in ``cache`` (default: none).
     """
-    from calli.bench.build import ensure_font, render_char
+    from calli.fonts import render_char
     from calli.formats import dumps, load
     from calli.resources import data_dir
+    from calli.sources import ensure_font
 
-    if decompose is None:
-        from calli.decompose.skeleton import decompose
     chars = (data_dir() / "manifests" / f"{manifest}.txt").read_text(encoding="utf-8").split()
     chars = chars[:limit] if limit is not None else chars
     folder = Path(cache) if cache is not None else None
@@ -503,35 +502,3 @@ def training_glyphs(
             f.write_text(dumps(s), encoding="utf-8")
         out.append(s)
     return [s for s in out if s.strokes and s.glyph_png is not None]
-
-
-def train_tool(
-    tool: str,
-    out_dir: str | Path,
-    *,
-    manifest: str = "train_1000",
-    limit: int | None = None,
-    minutes: float | None = 21.0,
-    seed: int = 0,
-    settings: SACSettings | None = None,
-    progress: Callable[[int, int, dict], None] | None = None,
-) -> Path:
-    """What ``calli train refine --tool T`` runs: the shipped recipe in one call.
-
-    Glyphs of ``manifest`` are rendered from the Kaiti font and decomposed by the skeleton
-    baseline (cached under ``out_dir/coarse``), then SAC trains on them until ``minutes`` or
-    ``settings.total_steps``; rerunning with the same ``out_dir`` resumes.
-    """
-    settings = settings or SACSettings(total_steps=2_000_000, eval_every=20_000)
-    glyphs = training_glyphs(manifest, limit=limit, cache=Path(out_dir) / "coarse" / manifest)
-    note = f"{manifest} rendered from AR PL KaitiM GB, coarse strokes by calli.decompose.skeleton"
-    return train_policy(
-        tool,
-        glyphs,
-        settings,
-        seed,
-        out_dir,
-        progress=progress,
-        max_minutes=minutes,
-        data_note=note,
-    )

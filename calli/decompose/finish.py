@@ -1,0 +1,217 @@
+"""The shared finish: what every decompose method does to the strokes it proposes.
+
+A method only *proposes* strokes, in the square working canvas of
+:mod:`calli.decompose.preprocess`. Everything after that lives here, once, in this order:
+
+1. **snap** (``FinishRecipe.snap``): each stroke moved onto the glyph's medial axis with the
+   glyph's widths (:func:`calli.decompose.fit.snap_to_axis`); strokes that miss the ink go;
+2. **prune** (``prune_px``): strokes that add fewer glyph pixels of their own than this go,
+   smallest first (retouches cost a stroke and add nothing to the picture);
+3. **join** (``join``): consecutive strokes whose gap lies in the ink and whose directions agree
+   become one (:func:`calli.geometry.join_false_breaks`);
+4. **ink guarantee** (always): ink that no stroke covers, in pieces of at least
+   ``GUARANTEE_PX`` px that reach farther from every drawn pixel than ``GUARANTEE_REACH_PX``
+   and than ``GUARANTEE_RATIO`` × the ink's own radius there (a stroke left out, not the
+   fringe of a brush head or a corner that a stroke's discs leave bare),
+   gets strokes from the skeleton of that ink, each inserted where the writing rules put it
+   among the others. No method returns a drawing that misses part of the
+   glyph; the provenance says how much of the ink the strokes cover;
+5. **fit** (``DecomposeSpec.fit``): the geometry optimised against the glyph
+   (:func:`calli.decompose.fit.fit_strokes`); count and order stay;
+6. **order**: with ``DecomposeSpec.order == "rules"`` the strokes are put in the writing rules'
+   order (:func:`calli.decompose.order.order_strokes`);
+7. **map back** to the input image's pixels, with the binarised glyph and the provenance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from calli.decompose.preprocess import Prepared, map_strokes_back
+from calli.decompose.spec import DecomposeSpec
+from calli.formats import Canvas, Provenance, Stroke, Strokes, encode_glyph
+from calli.geometry import join_false_breaks, sample_stroke, strokes_mask
+
+#: Uncovered ink in connected pieces at least this large (working px, after a 1-px opening that
+#: drops the slivers anti-aliasing leaves along every edge) gets strokes of its own.
+GUARANTEE_PX = 24
+#: ... and that reach at least this far (working px) from every pixel the strokes draw,
+GUARANTEE_REACH_PX = 4.0
+#: ... and this many times the ink's radius there. Measured on 60 training-set-style glyphs:
+#: the skeleton's bare brush heads and corners reach at most 1.8 radii (unfitted) and 1.6
+#: (fitted); a stroke left out reaches its own length.
+GUARANTEE_RATIO = 2.0
+
+
+@dataclass(frozen=True)
+class FinishRecipe:
+    """The method-specific steps of the finish (the rest is the same for every method)."""
+
+    snap: bool = False  # move strokes onto the medial axis first
+    prune_px: int = 0  # drop strokes adding fewer own glyph px than this (0: keep all)
+    join: bool = False  # join consecutive strokes across a gap inside the ink
+
+
+def ink_coverage(strokes: Strokes, mask: np.ndarray) -> float:
+    """Share of the glyph's ink pixels that the strokes draw."""
+    n = int(mask.sum())
+    return float((strokes_mask(strokes, mask.shape) & mask).sum() / n) if n else 1.0
+
+
+def _footprint(stroke: Stroke, shape: tuple[int, int]) -> np.ndarray:
+    return strokes_mask(Strokes(Canvas(shape[1], shape[0]), (stroke,)))
+
+
+def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int) -> list[Stroke]:
+    """Drop strokes that add fewer than ``min_px`` glyph pixels no other stroke draws.
+
+    Smallest contribution first, one at a time, so two overlapping strokes never both go.
+    """
+    masks = [_footprint(s, mask.shape) & mask for s in strokes]
+    keep = list(range(len(strokes)))
+    while len(keep) > 1:
+        count = np.sum([masks[i] for i in keep], axis=0)
+        own = [(int((masks[i] & (count == 1)).sum()), i) for i in keep]
+        px, worst = min(own)
+        if px >= min_px:
+            break
+        keep.remove(worst)
+    return [strokes[i] for i in keep]
+
+
+def missing_ink(
+    strokes: Strokes,
+    mask: np.ndarray,
+    min_px: int = GUARANTEE_PX,
+    reach_px: float = GUARANTEE_REACH_PX,
+    ratio: float = GUARANTEE_RATIO,
+) -> np.ndarray:
+    """Glyph ink no stroke covers, in connected pieces of at least ``min_px`` that reach
+    farther than ``reach_px`` and ``ratio`` × the ink's radius from the drawn pixels:
+    (H, W) bool."""
+    from scipy.ndimage import binary_opening, distance_transform_edt, label, maximum
+
+    drawn = strokes_mask(strokes, mask.shape) if strokes.strokes else np.zeros_like(mask)
+    missing = mask & ~drawn
+    core = binary_opening(missing, structure=np.ones((3, 3), bool))
+    lab, n = label(core, structure=np.ones((3, 3)))
+    if n == 0:
+        return np.zeros_like(mask)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    away = distance_transform_edt(~drawn) if drawn.any() else np.full(mask.shape, np.inf)
+    reach = np.asarray(maximum(away, lab, index=np.arange(n + 1)))
+    radius = np.asarray(maximum(distance_transform_edt(mask), lab, index=np.arange(n + 1)))
+    big = np.flatnonzero((sizes >= min_px) & (reach >= np.maximum(reach_px, ratio * radius)))
+    big = big[big > 0]
+    if len(big) == 0:
+        return np.zeros_like(mask)
+    keep = np.isin(lab, big)
+    # Give the skeleton the whole uncovered piece, not only its opened core.
+    from scipy.ndimage import binary_dilation
+
+    return missing & binary_dilation(keep, structure=np.ones((3, 3), bool), iterations=2)
+
+
+def _polyline(stroke: Stroke) -> np.ndarray:
+    return sample_stroke(stroke, 1.0)[:, :2]
+
+
+def insert_by_rules(strokes: list[Stroke], added: list[Stroke]) -> list[Stroke]:
+    """``strokes`` in their order, each of ``added`` placed where the writing rules put it.
+
+    The rules order all the strokes together; an added stroke goes right after the stroke of
+    ``strokes`` that comes last before it in that order (first, if none does). The order of
+    ``strokes`` itself never changes.
+    """
+    from calli.decompose.order import order_strokes
+
+    if not added:
+        return list(strokes)
+    every = [*strokes, *added]
+    polys = [_polyline(s) for s in every]
+    where = {id(p): i for i, p in enumerate(polys)}
+    ys = np.concatenate([p[:, 1] for p in polys if len(p)])
+    ranked = [where[id(p)] for p in order_strokes(polys, float(ys.max() - ys.min() + 1))]
+    n = len(strokes)
+    after: dict[int, list[int]] = {}  # index in strokes (-1: the front) → added, in rule order
+    last = -1
+    for i in ranked:
+        if i < n:
+            last = i
+        else:
+            after.setdefault(last, []).append(i)
+    out = [every[i] for i in after.get(-1, [])]
+    for k, s in enumerate(strokes):
+        out.append(s)
+        out.extend(every[i] for i in after.get(k, []))
+    return out
+
+
+def guarantee_ink(work: Strokes, mask: np.ndarray, min_px: int = GUARANTEE_PX) -> Strokes:
+    """``work`` plus skeleton strokes for every piece of ink it leaves uncovered (see module)."""
+    from calli.decompose.skeleton import decompose_skeleton
+
+    missing = missing_ink(work, mask, min_px)
+    if not missing.any():
+        return work
+    added = [s for s in decompose_skeleton(missing) if s.segments]
+    if not added:
+        return work
+    return replace(work, strokes=tuple(insert_by_rules(list(work.strokes), added)))
+
+
+def by_rules(work: Strokes) -> Strokes:
+    """The strokes in the writing rules' order."""
+    from calli.decompose.order import order_strokes
+
+    if len(work.strokes) < 2:
+        return work
+    polys = [_polyline(s) for s in work.strokes]
+    where = {id(p): i for i, p in enumerate(polys)}
+    ys = [y for p in polys for y in (p[:, 1].min(), p[:, 1].max())]
+    height = float(max(ys) - min(ys) + 1) if ys else 1.0
+    ordered = order_strokes(polys, height)
+    return replace(work, strokes=tuple(work.strokes[where[id(p)]] for p in ordered))
+
+
+def finish(
+    proposed: Sequence[Stroke],
+    prep: Prepared,
+    spec: DecomposeSpec,
+    recipe: FinishRecipe = FinishRecipe(),
+    *,
+    weights_id: str | None = None,
+    source: str | None = None,
+) -> Strokes:
+    """Proposed strokes (working px) → the finished strokes in the input's px (see module)."""
+    from calli.decompose.fit import fit_strokes, snap_to_axis
+
+    mask = prep.mask
+    strokes = list(proposed)
+    if recipe.snap and strokes:
+        from scipy.ndimage import distance_transform_edt
+
+        dt = distance_transform_edt(mask)
+        strokes = [t for t in (snap_to_axis(s, mask, dt) for s in strokes) if t is not None]
+    if recipe.prune_px and strokes:
+        strokes = prune(strokes, mask, recipe.prune_px)
+    work = Strokes(Canvas(mask.shape[1], mask.shape[0]), tuple(strokes))
+    if recipe.join:
+        work = join_false_breaks(work, mask)
+    work = guarantee_ink(work, mask)
+    if spec.fit:
+        work = fit_strokes(work, mask)
+    if spec.order == "rules":
+        work = by_rules(work)
+    coverage = ink_coverage(work, mask)
+    out = map_strokes_back(work, prep.transform, prep.canvas)
+    return replace(
+        out,
+        glyph_png=encode_glyph(prep.ink),
+        provenance=Provenance(
+            method=spec.name, weights=weights_id, source=source, ink_coverage=round(coverage, 4)
+        ),
+    )

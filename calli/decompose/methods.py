@@ -1,0 +1,137 @@
+"""The decomposers behind one protocol: a small class per method, built from a spec.
+
+Every method turns a prepared glyph (:mod:`calli.decompose.preprocess`) into *proposed*
+strokes and hands them to the one shared finish (:mod:`calli.decompose.finish`). A new method
+is a class with ``propose`` (or ``propose_batch``) and an entry in ``_CLASSES``.
+
+``make(spec)`` loads what the method needs (a model's weights) once; the object is then called
+per glyph, or given a batch, from a notebook, the CLI, a batch worker or the benchmark alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from calli.decompose.finish import FinishRecipe, finish
+from calli.decompose.preprocess import Prepared, prepare
+from calli.decompose.spec import DecomposeSpec
+from calli.formats import Stroke, Strokes
+
+
+@runtime_checkable
+class Decomposer(Protocol):
+    """Glyph images → ordered strokes in the images' own pixels."""
+
+    spec: DecomposeSpec
+
+    def __call__(
+        self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
+    ) -> Strokes: ...
+
+    def batch(
+        self,
+        greys: Sequence[np.ndarray],
+        sources: Sequence[str | None] | None = None,
+        chars: Sequence[str | None] | None = None,
+    ) -> list[Strokes]: ...
+
+    def trace(
+        self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
+    ) -> tuple[Strokes, list[dict]]:
+        """The strokes and the steps that drew them, for a Rerun recording ([] if none)."""
+        ...
+
+
+class _Method:
+    """What every method shares: one glyph at a time through ``propose`` and the finish."""
+
+    recipe = FinishRecipe()
+    weights_id: str | None = None
+
+    def __init__(self, spec: DecomposeSpec) -> None:
+        self.spec = spec
+
+    def propose(self, prep: Prepared, char: str | None = None) -> list[Stroke]:
+        raise NotImplementedError
+
+    def _finish(self, proposed: list[Stroke], prep: Prepared, source: str | None) -> Strokes:
+        return finish(
+            proposed, prep, self.spec, self.recipe, weights_id=self.weights_id, source=source
+        )
+
+    def __call__(
+        self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
+    ) -> Strokes:
+        prep = prepare(grey)
+        return self._finish(self.propose(prep, char), prep, source)
+
+    def batch(self, greys, sources=None, chars=None) -> list[Strokes]:
+        n = len(greys)
+        sources, chars = sources or [None] * n, chars or [None] * n
+        return [self(g, source=s, char=c) for g, s, c in zip(greys, sources, chars, strict=True)]
+
+    def trace(self, grey, *, source=None, char=None) -> tuple[Strokes, list[dict]]:
+        return self(grey, source=source, char=char), []
+
+    def __repr__(self) -> str:
+        return f"<decomposer {self.spec}>"
+
+
+class SkeletonDecomposer(_Method):
+    """The classical method (:mod:`calli.decompose.skeleton`): strokes already on the axis,
+    already in the writing rules' order, so the finish only guarantees the ink and fits."""
+
+    def propose(self, prep: Prepared, char: str | None = None) -> list[Stroke]:
+        from calli.decompose.skeleton import decompose_skeleton
+
+        return list(decompose_skeleton(prep.mask))
+
+
+class ModelDecomposer(_Method):
+    """The paper's CNN-LSTM (:mod:`calli.decompose.infer`), its inference recipe from its card."""
+
+    def __init__(self, spec: DecomposeSpec) -> None:
+        from calli.decompose import infer
+
+        super().__init__(spec)
+        self.model = infer.load_model(spec.weights)
+        self.config = self.model.inference
+        self.weights_id = self.model.weights_id
+        self.recipe = self.config.recipe(self.model.cfg.canvas)
+
+    def _run(self, greys, sources, chars, steps_out: list | None = None) -> list[Strokes]:
+        from calli.decompose import infer
+
+        n = len(greys)
+        sources = sources or [None] * n
+        preps = [prepare(g, size=self.config.prep_size) for g in greys]
+        proposals = infer.propose_batch(self.model, preps, steps_out=steps_out)
+        return [
+            self._finish(p, prep, s) for p, prep, s in zip(proposals, preps, sources, strict=True)
+        ]
+
+    def __call__(self, grey, *, source=None, char=None) -> Strokes:
+        return self._run([grey], [source], [char])[0]
+
+    def batch(self, greys, sources=None, chars=None) -> list[Strokes]:
+        return self._run(list(greys), sources, chars)
+
+    def trace(self, grey, *, source=None, char=None) -> tuple[Strokes, list[dict]]:
+        steps: list = []
+        out = self._run([grey], [source], [char], steps_out=steps)
+        return out[0], steps[0]
+
+
+_CLASSES: dict[str, type[_Method]] = {
+    "skeleton": SkeletonDecomposer,
+    "model": ModelDecomposer,
+}
+
+
+def make(spec: DecomposeSpec | str) -> Decomposer:
+    """The decomposer a spec names, with whatever it needs loaded once."""
+    spec = DecomposeSpec.parse(spec) if isinstance(spec, str) else spec
+    return _CLASSES[spec.method](spec)

@@ -1,0 +1,107 @@
+"""One way to name a decomposer: a frozen spec, parsed from one string form and printed back.
+
+The string form is ``METHOD[+fit][+ORDER][:WEIGHTS]``:
+
+* ``skeleton`` — the classical method, strokes as the skeleton proposes them;
+* ``skeleton+fit`` — the same, its geometry fitted to the glyph (the default);
+* ``model+fit`` — the paper's CNN-LSTM, in the order it drew the strokes;
+* ``model+fit+rules`` — the same strokes, put in the writing rules' order;
+* ``model+fit:path/to/weights.safetensors`` — another model's weights.
+
+``str(DecomposeSpec.parse(text))`` gives the canonical form back (``skeleton+rules`` prints as
+``skeleton``: the rules are the skeleton's own order). The CLI options, batch workers, ``calli
+bench`` rows and every stroke file's provenance go through this one class, so a benchmark row's
+name and the provenance of the files it wrote always agree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from calli.errors import UsageError
+
+#: Methods and the order each draws its strokes in when no order is asked for.
+NATURAL_ORDER = {"skeleton": "rules", "model": "drawn"}
+#: Methods that take weights.
+WEIGHTED = {"model"}
+ORDERS = ("drawn", "rules")
+DEFAULT = "skeleton+fit"
+FORMS = "METHOD[+fit][+rules|+drawn][:WEIGHTS], e.g. skeleton+fit, model+fit+rules"
+
+
+@dataclass(frozen=True)
+class DecomposeSpec:
+    """Which decomposer, and how it finishes its strokes.
+
+    ``method``: a key of ``NATURAL_ORDER``. ``fit``: optimise the strokes' geometry against the
+    glyph (:mod:`calli.decompose.fit`). ``order``: "drawn" (the model's own), "rules" (the hanzi
+    writing rules of :mod:`calli.decompose.order`), or None for the method's natural order.
+    ``weights``: a weights file for a learned method (None: the shipped ones).
+    """
+
+    method: str = "skeleton"
+    fit: bool = True
+    order: str | None = None
+    weights: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in NATURAL_ORDER:
+            known = ", ".join(NATURAL_ORDER)
+            raise UsageError(f"unknown method {self.method!r}; choose one of {known}")
+        if self.order is not None and self.order not in ORDERS:
+            raise UsageError(f"unknown order {self.order!r}; choose one of {', '.join(ORDERS)}")
+        natural = NATURAL_ORDER[self.method]
+        if self.order == natural:
+            object.__setattr__(self, "order", None)  # canonical: the natural order is implied
+        elif self.order is not None and natural != "drawn":
+            raise UsageError(
+                f"{self.method} strokes come in their own order; --order {self.order} needs "
+                "-m model"
+            )
+        if self.weights is not None and self.method not in WEIGHTED:
+            raise UsageError(f"the {self.method} method takes no weights")
+
+    @classmethod
+    def parse(cls, text: str) -> DecomposeSpec:
+        """``skeleton+fit``, ``model+fit+rules``, ``model:w.safetensors`` … (see the module)."""
+        body, sep, weights = text.strip().partition(":")
+        if sep and not weights:
+            raise UsageError(f"{text!r}: weights missing after ':' ({FORMS})")
+        method, *flags = body.split("+")
+        fit, order = False, None
+        for f in flags:
+            if f == "fit" and not fit:
+                fit = True
+            elif f in ORDERS and order is None:
+                order = f
+            else:
+                raise UsageError(f"{text!r}: unknown or repeated part {f!r} ({FORMS})")
+        if not method:
+            raise UsageError(f"{text!r}: no method ({FORMS})")
+        return cls(method, fit, order, weights or None)
+
+    @property
+    def effective_order(self) -> str:
+        """The order the strokes come out in: the one asked for, or the method's own."""
+        return self.order or NATURAL_ORDER[self.method]
+
+    @property
+    def name(self) -> str:
+        """The canonical form without weights: what a stroke file's provenance says."""
+        return self.method + ("+fit" if self.fit else "") + (f"+{self.order}" if self.order else "")
+
+    def __str__(self) -> str:
+        return self.name + (f":{self.weights}" if self.weights else "")
+
+    def with_options(
+        self, *, fit: bool | None = None, order: str | None = None, weights: str | None = None
+    ) -> DecomposeSpec:
+        """A copy with the options that were given (None: keep)."""
+        changes: dict = {}
+        if fit is not None:
+            changes["fit"] = fit
+        if order is not None:
+            changes["order"] = order
+        if weights is not None:
+            changes["weights"] = weights
+        return replace(self, **changes)
