@@ -36,14 +36,14 @@ def docs_images(folder: str, image: str | None = None, weights_dir: str | None =
 
     import cv2
 
-    from calli.decompose.skeleton import decompose
+    from calli.decompose.methods import make
     from calli.io import png_bytes, read_image
     from calli.refine.infer import iou, load_policy, refine, unrefined
     from calli.render import picture
     from calli.resources import data_dir
 
     grey = read_image(image or data_dir() / "examples" / "yong.png")
-    strokes = decompose(grey, fit=True)  # what `calli decompose` gives by default
+    strokes = make("skeleton+fit")(grey)  # what `calli decompose` gives by default
     mask = grey < 0.5
     size = 384
     for tool in ("brush", "fude", "marker"):
@@ -96,12 +96,13 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from calli.bench.groundtruth import load_set
-    from calli.decompose.skeleton import decompose
+    from calli.decompose.methods import make
     from calli.geometry import join_false_breaks
     from calli.refine.infer import _glyph_mask, iou, load_policy, pen_lifts, refine, unrefined
 
     glyphs = subset(load_set(args.set), args.n)
-    coarse = [decompose(g.image, fit=args.fit) for g in glyphs]
+    run = make("skeleton+fit" if args.fit else "skeleton")
+    coarse = [run(g.image) for g in glyphs]
     masks = [g.ink for g in glyphs]
     rows = []
     for tool in args.tools.split(","):

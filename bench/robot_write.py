@@ -43,12 +43,12 @@ BOUNDS = (290.0 - SIZE_MM, 40.0 - SIZE_MM, 290.0, 40.0)
 
 
 def glyph_trajectory(image: Path, tool: str) -> formats.Trajectory:
-    from calli.decompose.skeleton import decompose
+    from calli.decompose.methods import make
     from calli.errors import ModelError
     from calli.io import read_image
     from calli.refine import infer
 
-    strokes = decompose(read_image(image), source=image.name)
+    strokes = make("skeleton")(read_image(image), source=image.name)
     try:
         return infer.refine(strokes, tool)
     except ModelError:

@@ -12,18 +12,19 @@ import numpy as np
 from calli.formats import Segment, Stroke, Strokes
 
 
-def bezier_points(p0, p1, p2, t: np.ndarray) -> np.ndarray:
-    """Points of the quadratic Bézier at parameters t. p* are (..., 2); returns (..., len(t), 2)."""
-    p0, p1, p2 = (np.asarray(p, dtype=float)[..., None, :] for p in (p0, p1, p2))
-    t = np.asarray(t, dtype=float)[:, None]
+def quad_bezier(p0, p1, p2, t):
+    """(1−t)²·p0 + 2(1−t)t·p1 + t²·p2, broadcast as given: numpy arrays or torch tensors.
+
+    The one place calli evaluates a quadratic Bézier; callers shape ``t`` for broadcasting.
+    """
     u = 1.0 - t
     return u * u * p0 + 2.0 * u * t * p1 + t * t * p2
 
 
-def bezier_tangent(p0, p1, p2, t: np.ndarray) -> np.ndarray:
+def bezier_points(p0, p1, p2, t: np.ndarray) -> np.ndarray:
+    """Points of the quadratic Bézier at parameters t. p* are (..., 2); returns (..., len(t), 2)."""
     p0, p1, p2 = (np.asarray(p, dtype=float)[..., None, :] for p in (p0, p1, p2))
-    t = np.asarray(t, dtype=float)[:, None]
-    return 2.0 * (1.0 - t) * (p1 - p0) + 2.0 * t * (p2 - p1)
+    return quad_bezier(p0, p1, p2, np.asarray(t, dtype=float)[:, None])
 
 
 def arc_length(p0, p1, p2, n: int = 32) -> float:
@@ -47,8 +48,7 @@ def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     a = segment_array(stroke)  # (N, 8)
     p0, p1, p2 = a[:, None, 0:2], a[:, None, 2:4], a[:, None, 4:6]  # (N, 1, 2)
     tt = np.linspace(0.0, 1.0, 17)[None, :, None]  # arc length from 16 chords, as arc_length
-    u = 1.0 - tt
-    pts = u * u * p0 + 2.0 * u * tt * p1 + tt * tt * p2  # (N, 17, 2)
+    pts = quad_bezier(p0, p1, p2, tt)  # (N, 17, 2)
     length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(1)  # (N,)
     n = np.maximum(2, np.ceil(length / max(step_px, 1e-3)).astype(int) + 1)  # (N,)
     seg = np.repeat(np.arange(len(n)), n)  # (M0,)
@@ -56,15 +56,16 @@ def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     t = (np.arange(len(seg)) - first[seg]) / (n[seg] - 1)  # (M0,) 0..1 within each segment
     keep = (seg == 0) | (t > 0)  # later segments skip their first point (the shared joint)
     seg, t = seg[keep], t[keep][:, None]
-    u = 1.0 - t
-    xy = u * u * a[seg, 0:2] + 2.0 * u * t * a[seg, 2:4] + t * t * a[seg, 4:6]
+    xy = quad_bezier(a[seg, 0:2], a[seg, 2:4], a[seg, 4:6], t)
     w = a[seg, 6:7] + (a[seg, 7:8] - a[seg, 6:7]) * t
     return np.column_stack([xy, w])
 
 
-def polyline_length(pts: np.ndarray) -> float:
-    pts = np.asarray(pts, dtype=float)
-    return float(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1).sum()) if len(pts) > 1 else 0.0
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean masks (1 when both are empty)."""
+    a, b = np.asarray(a, bool), np.asarray(b, bool)
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 1.0
 
 
 def resample_polyline(pts: np.ndarray, step_px: float) -> np.ndarray:

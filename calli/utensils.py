@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -81,6 +82,22 @@ class Brush:
     def initial_theta(self, motion_deg: float) -> float:
         return float(wrap_deg(motion_deg + 180.0))
 
+    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
+        return self.next_theta(theta_deg, motion_deg)
+
+    def cap_px(self, canvas_w: float) -> float:
+        return self.r_max * canvas_w
+
+    def reach_px(self, cap_px: float, canvas_w: float) -> float:
+        return self.tip_length_px(cap_px, canvas_w) + 1
+
+    def length_ratio(self, r_px: float, cap_px: float, canvas_w: float) -> float:
+        tip = self.tip_length_px
+        return tip(max(r_px, 0.5), canvas_w) / tip(cap_px, canvas_w)
+
+    def pose_size(self, r_px: float, canvas_w: float) -> float:
+        return max(r_px, 0.5)
+
     def params(self) -> dict[str, float]:
         return asdict(self)
 
@@ -120,6 +137,21 @@ class Fude:
 
     def initial_theta(self, motion_deg: float) -> float:
         return float(wrap_deg(motion_deg))
+
+    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
+        return motion_deg  # an unrefined fude pen is held along the stroke
+
+    def cap_px(self, canvas_w: float) -> float:
+        return self.r_max * canvas_w
+
+    def reach_px(self, cap_px: float, canvas_w: float) -> float:
+        return self.aspect * cap_px + 1
+
+    def length_ratio(self, r_px: float, cap_px: float, canvas_w: float) -> float:
+        return max(r_px, 0.5) / cap_px
+
+    def pose_size(self, r_px: float, canvas_w: float) -> float:
+        return max(r_px, 0.5)
 
     def params(self) -> dict[str, float]:
         return asdict(self)
@@ -164,12 +196,65 @@ class Marker:
     def initial_theta(self, motion_deg: float) -> float:
         return self.start_theta_deg
 
+    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
+        return theta_deg  # the nib keeps its angle unless the wrist turns it
+
+    def cap_px(self, canvas_w: float) -> float:
+        return self.length * canvas_w / 2  # the farthest contour it fills: half its length
+
+    def reach_px(self, cap_px: float, canvas_w: float) -> float:
+        return self.length * canvas_w / 2 + 1
+
+    def length_ratio(self, r_px: float, cap_px: float, canvas_w: float) -> float:
+        return 1.0
+
+    def pose_size(self, r_px: float, canvas_w: float) -> float:
+        return self.fixed_r_px(canvas_w)
+
     def params(self) -> dict[str, float]:
         return asdict(self)
 
 
-Utensil = Brush | Fude | Marker
-TOOLS: dict[str, type] = {"brush": Brush, "fude": Fude, "marker": Marker}
+class Utensil(Protocol):
+    """What every writing tool answers, so that nothing asks which tool it is.
+
+    Sizes in px on a canvas ``canvas_w`` px wide; angles in degrees (see the module).
+    """
+
+    name: str
+    controls_theta: bool  # the wrist sets theta (the policy's third action turns it)
+
+    def polygon(
+        self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
+    ) -> np.ndarray: ...
+    def width_px(self, r_px: float) -> float: ...
+    def r_for_width(self, width_px: float, canvas_w: float) -> float: ...
+    def next_theta(self, theta_deg: float, motion_deg: float, action_deg: float = 0.0) -> float: ...
+    def initial_theta(self, motion_deg: float) -> float: ...
+    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
+        """Theta at the next point when the coarse stroke is written with no correction."""
+        ...
+
+    def cap_px(self, canvas_w: float) -> float:
+        """The largest contour distance the tool fills: its size cap."""
+        ...
+
+    def reach_px(self, cap_px: float, canvas_w: float) -> float:
+        """How far from its centre the footprint can reach at the size cap, plus a pixel."""
+        ...
+
+    def length_ratio(self, r_px: float, cap_px: float, canvas_w: float) -> float:
+        """The footprint's length at size r relative to its length at the cap."""
+        ...
+
+    def pose_size(self, r_px: float, canvas_w: float) -> float:
+        """The size written into the pose for a requested size r."""
+        ...
+
+    def params(self) -> dict[str, float]: ...
+
+
+TOOLS: dict[str, type[Utensil]] = {"brush": Brush, "fude": Fude, "marker": Marker}
 
 
 def get_tool(name: str, params: dict[str, float] | None = None) -> Utensil:
@@ -177,7 +262,9 @@ def get_tool(name: str, params: dict[str, float] | None = None) -> Utensil:
     try:
         cls = TOOLS[name]
     except KeyError:
-        raise ValueError(f"unknown tool {name!r}; choose one of {', '.join(TOOLS)}") from None
+        from calli.errors import InputError
+
+        raise InputError(f"unknown tool {name!r}; choose one of {', '.join(TOOLS)}") from None
     if not params:
         return cls()
     known = set(cls.__dataclass_fields__)
@@ -205,8 +292,6 @@ def poses_along(tool: Utensil, xyw: np.ndarray, canvas_w: float) -> np.ndarray:
     theta = tool.initial_theta(ang[0]) if len(ang) else 0.0
     for i, (x, y, w) in enumerate(xyw):
         if i > 0:
-            theta = tool.next_theta(theta, ang[i]) if not tool.controls_theta else theta
-        if isinstance(tool, Fude):
-            theta = ang[i]  # an unrefined fude pen is held along the stroke
+            theta = tool.unrefined_theta(theta, ang[i])
         out[i] = (x, y, tool.r_for_width(w, canvas_w), theta)
     return out

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from calli import geometry as G
+from calli.errors import InputError
 from calli.formats import Segment, Stroke
 from calli.utensils import Brush, Fude, Marker, get_tool, poses_along, wrap_deg
 
@@ -95,8 +96,20 @@ def test_marker_is_fixed_rectangle():
 
 def test_get_tool():
     assert get_tool("fude", {"aspect": 1.5, "bogus": 3}).aspect == 1.5
-    with pytest.raises(ValueError, match="unknown tool"):
+    with pytest.raises(InputError, match="unknown tool"):
         get_tool("quill")
+
+
+def test_every_tool_answers_the_protocol():
+    from calli.utensils import TOOLS
+
+    for name, cls in TOOLS.items():
+        tool = cls()
+        assert tool.name == name
+        for method in ("cap_px", "reach_px", "length_ratio", "pose_size", "unrefined_theta"):
+            assert callable(getattr(tool, method)), (name, method)
+        assert tool.cap_px(256) > 0 and tool.reach_px(tool.cap_px(256), 256) > 1
+        assert 0 < tool.length_ratio(tool.cap_px(256), tool.cap_px(256), 256) <= 1.0 + 1e-9
 
 
 def test_poses_along_caps_radius():

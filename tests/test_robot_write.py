@@ -63,11 +63,11 @@ def glyph(tmp_path_factory) -> tuple[formats.Trajectory, Path]:
     from calli.refine import infer
 
     try:
-        from calli.decompose.skeleton import decompose
+        from calli.decompose.methods import make
     except ImportError:  # the baseline is optional: fall back to the example strokes
         strokes = formats.load_as(ROOT / "formats/examples/strokes.v1.json", formats.Strokes)
     else:
-        strokes = decompose(read_image(GLYPH), source=GLYPH.name)
+        strokes = make("skeleton")(read_image(GLYPH), source=GLYPH.name)
     try:
         traj = infer.refine(strokes, "brush")
     except ModelError:

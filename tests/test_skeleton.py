@@ -6,11 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
+from calli.decompose.methods import make
 from calli.decompose.order import order_strokes
 from calli.decompose.polyline import direction_class
-from calli.decompose.skeleton import decompose, decompose_skeleton
+from calli.decompose.skeleton import decompose_skeleton
 from calli.formats import Canvas, decode_glyph, dumps, loads
 from calli.render import ink
+
+decompose = make("skeleton")
 
 
 def canvas() -> np.ndarray:

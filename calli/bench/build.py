@@ -45,6 +45,7 @@ import numpy as np
 
 from calli.errors import CalliError
 from calli.fonts import render_char
+from calli.geometry import quad_bezier
 from calli.sources import (
     ASCENDER,
     EM_UNITS,
@@ -190,7 +191,7 @@ def outline_polygons(path_d: str, size: int = SIZE_PX) -> list[np.ndarray]:
             polys[-1].append(pts[0])
         elif cmd == "Q":
             a, b = pts
-            polys[-1].extend((1 - t) ** 2 * pos + 2 * (1 - t) * t * a + t**2 * b)
+            polys[-1].extend(quad_bezier(pos, a, b, t))
         else:
             a, b, c = pts
             u = 1 - t

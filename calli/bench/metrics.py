@@ -44,7 +44,8 @@ from dataclasses import replace
 import numpy as np
 
 from calli.formats import Canvas, Segment, Stroke, Strokes
-from calli.geometry import resample_polyline
+from calli.geometry import mask_iou as iou
+from calli.geometry import resample_polyline, transform_stroke
 
 COVER_FRACTION = 0.5
 FOOTPRINT_DILATE_PX = 1
@@ -101,12 +102,6 @@ def cd(target: np.ndarray, pred: np.ndarray) -> tuple[float, float]:
         return diag, diag * diag
     da, db = _nearest(a, b, target.shape), _nearest(b, a, target.shape)
     return float(da.mean() + db.mean()), float((da**2).mean() + (db**2).mean())
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = np.asarray(a, bool), np.asarray(b, bool)
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 1.0
 
 
 # --------------------------------------------------------------------------- order
@@ -174,18 +169,10 @@ def _scaled(strokes: Strokes, shape: tuple[int, int]) -> Strokes:
     k = w / strokes.canvas.width_px
     if k == 1 and strokes.canvas.height_px == h:
         return strokes
-    segs = lambda st: tuple(  # noqa: E731
-        Segment(
-            (a.p0[0] * k, a.p0[1] * k),
-            (a.p1[0] * k, a.p1[1] * k),
-            (a.p2[0] * k, a.p2[1] * k),
-            a.w0 * k,
-            a.w1 * k,
-        )
-        for a in st.segments
-    )
     return replace(
-        strokes, canvas=Canvas(w, h), strokes=tuple(Stroke(segs(st)) for st in strokes.strokes)
+        strokes,
+        canvas=Canvas(w, h),
+        strokes=tuple(transform_stroke(st, k) for st in strokes.strokes),
     )
 
 

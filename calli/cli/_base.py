@@ -170,12 +170,11 @@ Rerun = Annotated[
 ]
 
 
-TOOL_NAMES = ("brush", "fude", "marker")
-
-
 def _check_tool(tool: str) -> str:
-    if tool not in TOOL_NAMES:
-        raise typer.BadParameter(f"{tool!r} is not a tool; choose brush, fude or marker")
+    from calli.utensils import TOOLS
+
+    if tool not in TOOLS:
+        raise typer.BadParameter(f"{tool!r} is not a tool; choose {', '.join(TOOLS)}")
     return tool
 
 

@@ -98,17 +98,15 @@ def train_refine(
 ) -> None:
     """Train one tool's SAC policy across many glyphs of a training manifest."""
     with handled():
-        import json
         from dataclasses import replace
 
         from calli.decompose.methods import make
         from calli.refine.sac import SACSettings, train_policy, training_glyphs
+        from calli.settings import settings_from
 
-        raw = json.loads(_read_text(config)) if config else {}
-        for key in ("actor_hidden", "critic_hidden"):  # JSON lists → the dataclass's tuples
-            if key in raw:
-                raw[key] = tuple(raw[key])
-        settings = SACSettings(**raw)
+        settings = (
+            settings_from(SACSettings, _read_text(config), strict=True) if config else SACSettings()
+        )
         if steps:
             settings = replace(settings, total_steps=steps)
         decomposer = make(coarse)

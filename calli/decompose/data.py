@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from calli.geometry import quad_bezier
+
 HERSHEY_FONTS = (
     "futural",
     "futuram",
@@ -144,7 +146,7 @@ def bezier_sketch(rng, size: int = 128) -> np.ndarray:
             q2 = np.clip(p + step * np.array([np.cos(ang), np.sin(ang)]), 4, size - 4)
             q1 = (p + q2) / 2 + rng.normal(0, 0.25 * step, 2)
             t = np.linspace(0, 1, max(8, int(step)))[:, None]
-            pts = (1 - t) ** 2 * p + 2 * (1 - t) * t * q1 + t**2 * q2
+            pts = quad_bezier(p, q1, q2, t)
             w0, w1 = base_w * rng.uniform(0.5, 1.5, 2)
             for k, (x, y) in enumerate(pts):
                 r = w0 + (w1 - w0) * k / (len(pts) - 1)

@@ -150,17 +150,70 @@ def insert_by_rules(strokes: list[Stroke], added: list[Stroke]) -> list[Stroke]:
     return out
 
 
+def _reversed(stroke: Stroke) -> Stroke:
+    return Stroke(
+        tuple(replace(g, p0=g.p2, p2=g.p0, w0=g.w1, w1=g.w0) for g in reversed(stroke.segments))
+    )
+
+
+def _end_dir(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
+    d = xy[-1] - xy[max(0, len(xy) - 1 - span)] if at_end else xy[min(span, len(xy) - 1)] - xy[0]
+    return d / max(float(np.hypot(*d)), 1e-9)
+
+
+def _continue(strokes: list[Stroke], piece: Stroke) -> bool:
+    """Extend the stroke of ``strokes`` that ``piece`` continues (an end within a width of
+    one of its ends, heading on the same way), in place; False when none does."""
+    b = sample_stroke(piece, 1.0)
+    for k, s in enumerate(strokes):
+        a = sample_stroke(s, 1.0)
+        if len(a) < 2 or len(b) < 2:
+            continue
+        reach = max(3.0, 0.75 * float(max(a[:, 2].max(), b[:, 2].max())))
+        da_end, da_start = _end_dir(a[:, :2], True), _end_dir(a[:, :2], False)
+        for rev in (False, True):
+            q = b[::-1] if rev else b
+            dq = _end_dir(q[:, :2], False)
+            if np.hypot(*(q[0, :2] - a[-1, :2])) <= reach and da_end @ dq >= 0.5:
+                p = _reversed(piece) if rev else piece
+                strokes[k] = Stroke(
+                    s.segments + _bridge(s.segments[-1], p.segments[0]) + p.segments
+                )
+                return True
+            de = _end_dir(q[:, :2], True)
+            if np.hypot(*(q[-1, :2] - a[0, :2])) <= reach and de @ da_start >= 0.5:
+                p = _reversed(piece) if rev else piece
+                strokes[k] = Stroke(
+                    p.segments + _bridge(p.segments[-1], s.segments[0]) + s.segments
+                )
+                return True
+    return False
+
+
+def _bridge(a, b) -> tuple:
+    from calli.formats import Segment
+
+    if np.hypot(a.p2[0] - b.p0[0], a.p2[1] - b.p0[1]) < 1e-6:
+        return ()
+    mid = ((a.p2[0] + b.p0[0]) / 2, (a.p2[1] + b.p0[1]) / 2)
+    return (Segment(a.p2, mid, b.p0, a.w1, b.w0),)
+
+
 def guarantee_ink(work: Strokes, mask: np.ndarray, min_px: int = GUARANTEE_PX) -> Strokes:
-    """``work`` plus skeleton strokes for every piece of ink it leaves uncovered (see module)."""
+    """``work`` plus skeleton strokes for every piece of ink it leaves uncovered (see module).
+
+    A piece that continues one of the strokes (from one of its ends, the same way) lengthens
+    that stroke; the others become strokes of their own, placed by the writing rules.
+    """
     from calli.decompose.skeleton import decompose_skeleton
 
     missing = missing_ink(work, mask, min_px)
     if not missing.any():
         return work
-    added = [s for s in decompose_skeleton(missing) if s.segments]
-    if not added:
-        return work
-    return replace(work, strokes=tuple(insert_by_rules(list(work.strokes), added)))
+    pieces = [s for s in decompose_skeleton(missing) if s.segments]
+    strokes = list(work.strokes)
+    added = [p for p in pieces if not _continue(strokes, p)]
+    return replace(work, strokes=tuple(insert_by_rules(strokes, added)))
 
 
 def by_rules(work: Strokes) -> Strokes:

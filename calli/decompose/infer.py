@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from functools import cache
 from pathlib import Path
 
@@ -75,11 +75,14 @@ class InferenceConfig:
                 f"inference config {d.get('format')!r} v{d.get('version')}: this calli reads "
                 f"{INFERENCE_FORMAT} v{INFERENCE_VERSION}"
             )
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known - {"format", "version"}
-        if unknown:
-            raise ModelError(f"inference config: unknown keys {sorted(unknown)}")
-        return cls(**{k: v for k, v in d.items() if k in known})
+        from calli.errors import InputError
+        from calli.settings import settings_from
+
+        body = {k: v for k, v in d.items() if k not in ("format", "version")}
+        try:
+            return settings_from(cls, body, strict=True)
+        except InputError as e:
+            raise ModelError(f"inference config: {e}") from None
 
 
 def _weights_path(weights: str | Path | None) -> Path:

@@ -33,7 +33,7 @@ its centre at i + 0.5. Window-relative stroke coordinates span [-1, 1] across th
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn.functional as F
@@ -67,12 +67,9 @@ class DecomposerConfig:
 
     @classmethod
     def from_json(cls, text: str | dict) -> DecomposerConfig:
-        d = json.loads(text) if isinstance(text, str) else dict(text)
-        known = {f.name for f in fields(cls)}
-        d = {k: v for k, v in d.items() if k in known}
-        if "channels" in d:
-            d["channels"] = tuple(d["channels"])
-        return cls(**d)
+        from calli.settings import settings_from
+
+        return settings_from(cls, text)
 
 
 @dataclass

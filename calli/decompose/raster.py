@@ -33,14 +33,15 @@ from __future__ import annotations
 
 import torch
 
+from calli.geometry import quad_bezier
+
 
 def bezier_points(
     p0: torch.Tensor, p1: torch.Tensor, p2: torch.Tensor, t: torch.Tensor
 ) -> torch.Tensor:
     """Points of B quadratic Béziers at S parameters: (B, 2) ×3, (S,) → (B, S, 2)."""
     t = t.view(1, -1, 1)  # (1, S, 1)
-    a, b, c = p0.unsqueeze(1), p1.unsqueeze(1), p2.unsqueeze(1)  # (B, 1, 2)
-    return (1 - t) ** 2 * a + 2 * (1 - t) * t * b + t**2 * c
+    return quad_bezier(p0.unsqueeze(1), p1.unsqueeze(1), p2.unsqueeze(1), t)  # (B, S, 2)
 
 
 def pixel_grid(size: int, dtype=torch.float32) -> torch.Tensor:

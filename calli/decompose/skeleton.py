@@ -64,7 +64,7 @@ from calli.decompose.skeleton_graph import (
     pixel_graph,
     prune_spurs,
 )
-from calli.formats import Stroke, Strokes
+from calli.formats import Stroke
 from calli.geometry import translate
 
 CORNER_DEG = 40.0
@@ -202,12 +202,3 @@ def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
     polys = order_strokes(polys, float(ys[-1] - ys[0] + 1))
     # Everything above works in pixel indices; the strokes live in continuous px.
     return tuple(translate(fit_polyline(p, dt), 0.5, 0.5) for p in polys)
-
-
-def decompose(grey: np.ndarray, *, source: str | None = None, fit: bool = False) -> Strokes:
-    """Glyph image (any size, grey/RGB/RGBA, either polarity) → ordered strokes in its px,
-    through the shared finish (``fit``: optimise the geometry against the glyph)."""
-    from calli.decompose.methods import make
-    from calli.decompose.spec import DecomposeSpec
-
-    return make(DecomposeSpec("skeleton", fit=fit))(grey, source=source)

@@ -14,7 +14,7 @@ import json
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -52,12 +52,9 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, text: str | dict) -> TrainConfig:
-        d = json.loads(text) if isinstance(text, str) else dict(text)
-        known = {f.name for f in fields(cls)}
-        d = {k: v for k, v in d.items() if k in known}
-        if "model" in d:
-            d["model"] = DecomposerConfig.from_json(d["model"])
-        return cls(**d)
+        from calli.settings import settings_from
+
+        return settings_from(cls, text)
 
 
 # --------------------------------------------------------------------------- training

@@ -71,7 +71,7 @@ import numpy as np
 
 from calli.formats import Strokes, decode_glyph
 from calli.geometry import resample_polyline, sample_stroke
-from calli.utensils import Fude, Marker, Utensil, get_tool, wrap_deg
+from calli.utensils import Utensil, get_tool, wrap_deg
 
 ENV_ID = "calli/CalliEnv-v0"
 OBS_DIM = 9
@@ -91,9 +91,7 @@ def action_dim(tool: str | Utensil) -> int:
 
 def r_cap_px(tool: Utensil, canvas_w: float) -> float:
     """The largest contour distance the tool can fill: its size cap (marker: half its length)."""
-    if isinstance(tool, Marker):
-        return tool.length * canvas_w / 2
-    return tool.r_max * canvas_w
+    return tool.cap_px(canvas_w)
 
 
 def stroke_points(strokes: Strokes, step_px: float, extend: int = 1) -> list[np.ndarray]:
@@ -298,19 +296,10 @@ class CalliEnv(gym.Env):
         self.poses = np.zeros((len(self.P), 4))
 
     def _reach_px(self, w: float) -> float:
-        if isinstance(self.tool, Marker):
-            return self.tool.length * w / 2 + 1
-        if isinstance(self.tool, Fude):
-            return self.tool.aspect * self.cap + 1
-        return self.tool.tip_length_px(self.cap, w) + 1
+        return self.tool.reach_px(self.cap, w)
 
     def _length_ratio(self, r: float) -> float:
-        w = self.g.canvas_w
-        if isinstance(self.tool, Marker):
-            return 1.0
-        if isinstance(self.tool, Fude):
-            return max(r, 0.5) / self.cap
-        return self.tool.tip_length_px(max(r, 0.5), w) / self.tool.tip_length_px(self.cap, w)
+        return self.tool.length_ratio(r, self.cap, self.g.canvas_w)
 
     def _obs(self) -> np.ndarray:
         n = len(self.P)
@@ -360,9 +349,7 @@ class CalliEnv(gym.Env):
             theta = self.theta
         else:
             theta = self.tool.next_theta(self.theta, motion, turn)
-        size = (
-            self.tool.fixed_r_px(self.g.canvas_w) if isinstance(self.tool, Marker) else max(r, 0.5)
-        )
+        size = self.tool.pose_size(r, self.g.canvas_w)
         return np.array([pos[0], pos[1], size, theta, r])
 
     def step(self, action):

@@ -155,11 +155,10 @@ def _trim(poses: np.ndarray, dist: np.ndarray) -> np.ndarray:
 
 def iou(traj: Trajectory | Strokes, mask: np.ndarray) -> float:
     """IoU of a rendering (coverage > 0.5) with the glyph mask."""
+    from calli.geometry import mask_iou
     from calli.render import ink
 
-    a = ink(traj) > 0.5
-    union = int((a | mask).sum())
-    return float((a & mask).sum() / union) if union else 1.0
+    return mask_iou(ink(traj) > 0.5, mask)
 
 
 def refine(
@@ -208,18 +207,11 @@ def finetune(
 ) -> Policy:
     """Continue SAC from ``policy`` on one glyph for ``steps`` env steps; a new Policy."""
     from calli.refine.sac import SACSettings, train_policy
+    from calli.settings import settings_from
 
-    base = SACSettings(
-        **{
-            k: v
-            for k, v in policy.card["settings"].items()
-            if k in SACSettings.__dataclass_fields__
-        }
-    )
+    base = settings_from(SACSettings, policy.card["settings"])
     settings = replace(
         base,
-        actor_hidden=tuple(base.actor_hidden),
-        critic_hidden=tuple(base.critic_hidden),
         total_steps=int(steps),
         warmup_steps=0,
         actor_delay=0,  # the card's critics are trained already
