@@ -16,6 +16,23 @@ from typing import Annotated
 
 import typer
 
+def _flags_show_no_type() -> None:
+    """typer's help prints ``<bool>`` beside every flag (``--help`` too): a flag takes no value,
+    so its type column stays empty."""
+    from typer import core
+
+    shown = core.TyperOption.display_type_rich
+
+    def display_type_rich(self, ctx):
+        if getattr(self, "is_flag", False) and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    core.TyperOption.display_type_rich = display_type_rich
+
+
+_flags_show_no_type()
+
 app = typer.Typer(
     name="calli",
     help="Rewrite calligraphy: glyph image → ordered strokes → tool trajectory → paper.",

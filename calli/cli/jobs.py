@@ -138,7 +138,7 @@ def bench(
             "-m",
             help="gt, sorted-gt, or a decompose spec: skeleton, skeleton+fit, model,"
             " model+fit, model+fit+rules (writing-rule order), model+fit:WEIGHTS (repeatable)."
-            "  [default: skeleton+fit, skeleton, model+fit, gt]",
+            "  \\[default: skeleton+fit, skeleton, model+fit, gt]",
         ),
     ] = None,
     set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",

@@ -47,13 +47,13 @@ def decompose(
     ] = "skeleton",
     weights: Annotated[
         str | None,
-        typer.Option("--weights", help="Model weights (.safetensors)  [default: shipped]"),
+        typer.Option("--weights", help="Model weights (.safetensors)  \\[default: shipped]"),
     ] = None,
     fit: Annotated[
         bool | None,
         typer.Option(
             "--fit/--no-fit",
-            help="Fit the strokes' geometry to the image  [default: fit]",
+            help="Fit the strokes' geometry to the image  \\[default: fit]",
             show_default=False,
         ),
     ] = None,
@@ -62,7 +62,7 @@ def decompose(
         typer.Option(
             "--order",
             help="Model only: drawn (the model's own order) or rules (writing rules)"
-            "  [default: drawn]",
+            "  \\[default: drawn]",
         ),
     ] = None,
     font: Annotated[

@@ -169,7 +169,7 @@ def _continue(strokes: list[Stroke], piece: Stroke) -> bool:
         a = sample_stroke(s, 1.0)
         if len(a) < 2 or len(b) < 2:
             continue
-        reach = max(3.0, 0.75 * float(max(a[:, 2].max(), b[:, 2].max())))
+        reach = max(4.0, float(max(a[:, 2].max(), b[:, 2].max())))
         da_end, da_start = _end_dir(a[:, :2], True), _end_dir(a[:, :2], False)
         for rev in (False, True):
             q = b[::-1] if rev else b
