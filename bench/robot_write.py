@@ -33,7 +33,7 @@ from calli.plan import load_drawing
 from calli.robot.client import DobotClient, open_port
 from calli.robot.emulator import DobotEmulator
 from calli.robot.execute import execute
-from calli.robot.write import plan_motion, width_from_z
+from calli.robot.motion import plan_motion, width_from_z
 
 ROOT = Path(__file__).resolve().parents[1]
 GLYPH = ROOT / "calli" / "data" / "examples" / "yong.png"

@@ -32,12 +32,12 @@ import numpy as np
 
 from calli.errors import InputError, UnreachableError
 from calli.formats import Calibration, WidthToZ
-from calli.formats import Workspace as Limits
+from calli.formats import Limits
 from calli.robot.workspace import MAGICIAN, Workspace
 
 if TYPE_CHECKING:
     from calli.robot.client import DobotClient
-    from calli.robot.write import MotionPlan
+    from calli.robot.motion import MotionPlan
 
 Affine = tuple[tuple[float, float, float], tuple[float, float, float]]
 MeasurementList = list[tuple[float, float]]  # (z_mm, width_mm)
@@ -71,7 +71,7 @@ def ladder_plan(
     down the page from ``at_mm``, with the pen lifted between them. Without a calibration,
     :func:`make_calibration`'s defaults place the page. The z levels are used as given (they
     are what is being measured), but every point is still checked against the workspace."""
-    from calli.robot.write import plan_runs
+    from calli.robot.motion import plan_runs
 
     cal = calibration or make_calibration(check=False)
     if not z_levels_mm:
@@ -359,10 +359,10 @@ def check_page(calibration: Calibration, workspace: Workspace | None = None, gri
     points over it, each at the pen-up, touch and deepest (fully pressed) heights, against the
     calibration's limits and the arm's kinematics. Raises :class:`UnreachableError` naming
     the first bad point."""
-    from calli.robot.write import point_problem
+    from calli.robot.motion import point_problem
 
     ws = workspace or MAGICIAN
-    lim = calibration.workspace
+    lim = calibration.limits
     limits = (lim.r_min_mm, lim.r_max_mm, lim.z_min_mm, lim.z_max_mm)
     deepest = min(min(z for _, z in calibration.width_to_z.knots), calibration.touch_mm)
     heights = [("pen-up", calibration.pen_up_mm), ("touch", calibration.touch_mm)]
@@ -427,7 +427,7 @@ def make_calibration(
         width_to_z=wz,
         speed_mm_s=float(speed_mm_s),
         accel_mm_s2=float(accel_mm_s2),
-        workspace=limits or Limits(),
+        limits=limits or Limits(),
         tool=tool,
         created=created or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         measurements=tuple((float(z), float(w)) for z, w in measurements),

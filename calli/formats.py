@@ -134,7 +134,9 @@ class WidthToZ:
 
 
 @dataclass(frozen=True)
-class Workspace:
+class Limits:
+    """The user's reach and z limits for the arm (mm), stored in a calibration."""
+
     r_min_mm: float = 80.0
     r_max_mm: float = 320.0
     z_min_mm: float = -90.0
@@ -154,7 +156,7 @@ class Calibration:
     width_to_z: WidthToZ
     speed_mm_s: float = 50.0
     accel_mm_s2: float = 200.0
-    workspace: Workspace = field(default_factory=Workspace)
+    limits: Limits = field(default_factory=Limits)
     tool: str | None = None
     created: str | None = None
     measurements: tuple[tuple[float, float], ...] = ()  # (z_mm, width_mm)
@@ -436,7 +438,7 @@ def _build_calibration(doc: dict) -> Calibration:
         ),
         speed_mm_s=float(lim["speed_mm_s"]),
         accel_mm_s2=float(lim["accel_mm_s2"]),
-        workspace=Workspace(
+        limits=Limits(
             float(ws_["r_min_mm"]),
             float(ws_["r_max_mm"]),
             float(ws_["z_min_mm"]),
@@ -543,10 +545,10 @@ def to_dict(obj: CalliFile) -> dict:
                 "speed_mm_s": obj.speed_mm_s,
                 "accel_mm_s2": obj.accel_mm_s2,
                 "workspace": {
-                    "r_min_mm": obj.workspace.r_min_mm,
-                    "r_max_mm": obj.workspace.r_max_mm,
-                    "z_min_mm": obj.workspace.z_min_mm,
-                    "z_max_mm": obj.workspace.z_max_mm,
+                    "r_min_mm": obj.limits.r_min_mm,
+                    "r_max_mm": obj.limits.r_max_mm,
+                    "z_min_mm": obj.limits.z_min_mm,
+                    "z_max_mm": obj.limits.z_max_mm,
                 },
             },
             **({"tool": obj.tool} if obj.tool else {}),

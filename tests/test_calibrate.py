@@ -26,7 +26,7 @@ from calli.errors import InputError, UnreachableError
 from calli.robot.client import DobotClient
 from calli.robot.emulator import DobotEmulator
 from calli.robot.execute import execute
-from calli.robot.write import width_from_z
+from calli.robot.motion import width_from_z
 
 
 def write_csv(tmp_path, text: str, name: str = "m.csv"):

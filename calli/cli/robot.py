@@ -84,7 +84,7 @@ def write(
             return
         from calli.robot.execute import execute
         from calli.robot.journal import Journal, file_sha256
-        from calli.robot.write import plan_motion, preview_png
+        from calli.robot.motion import plan_motion, preview_png
 
         plan = plan_motion(drawing, cal)  # raises before any motion if a point is unsafe
         if preview:
@@ -171,7 +171,7 @@ def emulate(
         if preview:
             kw = {}
             if cal is not None:
-                from calli.robot.write import width_from_z
+                from calli.robot.motion import width_from_z
 
                 kw["width_mm"] = lambda z: width_from_z(cal.width_to_z, z)
             from calli.robot.emulator import png_bytes

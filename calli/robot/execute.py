@@ -1,4 +1,4 @@
-"""Sending a checked :class:`~calli.robot.write.MotionPlan` to the arm, stroke by stroke.
+"""Sending a checked :class:`~calli.robot.motion.MotionPlan` to the arm, stroke by stroke.
 
 Clears alarms, sets speeds from the calibration, queues PTP/CP commands, waits on queue
 indices while polling alarms, records progress in the journal, and on Ctrl-C, an alarm or a
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from calli.errors import InputError, PortError, RobotError, UnreachableError
-from calli.robot.write import (
+from calli.robot.motion import (
     MotionPlan,
     StrokeMotion,
     _dist,

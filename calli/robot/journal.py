@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from calli.errors import InputError
 
 if TYPE_CHECKING:
-    from calli.robot.write import MotionPlan
+    from calli.robot.motion import MotionPlan
 
 
 def file_sha256(path: str | Path) -> str:

@@ -13,13 +13,13 @@ import pytest
 from calli import formats
 from calli.errors import CalliError, InputError, RobotAlarm, RobotError, UnreachableError
 from calli.formats import Calibration, WidthToZ
-from calli.formats import Workspace as Limits
+from calli.formats import Limits
 from calli.plan import Drawing, PageStroke, load_drawing
 from calli.robot.client import DobotClient, open_port
 from calli.robot.emulator import DobotEmulator, Faults
 from calli.robot.execute import Progress, execute
 from calli.robot.journal import Journal
-from calli.robot.write import limit_dz, plan_motion, preview_png, width_from_z
+from calli.robot.motion import limit_dz, plan_motion, preview_png, width_from_z
 
 ROOT = Path(__file__).resolve().parent.parent
 GLYPH = ROOT / "calli" / "data" / "examples" / "yong.png"
@@ -125,10 +125,10 @@ def test_out_of_workspace_refused_before_any_byte() -> None:
 
 def test_the_offending_point_and_the_arm_limits_are_named() -> None:
     d = drawing({"xy": [(40, 40), (41, 40)]}, {"xy": [(40, 40), (40, 30), (40, 1)]})
-    tight = calibration(workspace=Limits(r_min_mm=80, r_max_mm=270))
+    tight = calibration(limits=Limits(r_min_mm=80, r_max_mm=270))
     with pytest.raises(UnreachableError, match=r"^stroke 2, between points 2 and 3 at .* > 270"):
         plan_motion(d, tight)
-    deep = calibration(workspace=Limits(z_min_mm=-5.0))  # the map goes down to -6 mm
+    deep = calibration(limits=Limits(z_min_mm=-5.0))  # the map goes down to -6 mm
     with pytest.raises(UnreachableError, match=r"^stroke 1, point 1 at .*\(z -6.0 < -5 mm\)"):
         plan_motion(drawing({"xy": [(40, 40)], "w": 8.0}), deep)
     near = ((0.0, -1.0, 215.0), (-1.0, 0.0, 40.0))  # the page's near edge at x = 135 mm
@@ -142,11 +142,11 @@ def test_pen_up_travel_between_strokes_is_checked() -> None:
     d = drawing({"xy": [(200, 120), (201, 120)]}, {"xy": [(200, -120), (201, -120)]})
     limits = Limits(r_min_mm=210, r_max_mm=320)
     with pytest.raises(UnreachableError, match=r"^pen-up travel to stroke 2 at .*r 20\d\.\d < 210"):
-        plan_motion(d, calibration(page_to_robot=page, workspace=limits))
+        plan_motion(d, calibration(page_to_robot=page, limits=limits))
 
 
 def test_travel_from_where_the_arm_stands_is_checked_before_moving(glyph) -> None:
-    cal = calibration(workspace=Limits(r_min_mm=205.0))
+    cal = calibration(limits=Limits(r_min_mm=205.0))
     plan = plan_motion(load_drawing(glyph[1], size_mm=SIZE_MM), cal)
     emu = DobotEmulator()  # stands at its home, (200, 0, 50): inside r_min
     with pytest.raises(

@@ -282,7 +282,7 @@ def plan_runs(
     The calibration ladder uses this directly, with z levels of its own.
     """
     ws = workspace or MAGICIAN
-    lim = calibration.workspace
+    lim = calibration.limits
     limits = (lim.r_min_mm, lim.r_max_mm, lim.z_min_mm, lim.z_max_mm)
     up = calibration.pen_up_mm
     strokes, prev = [], None
