@@ -46,7 +46,7 @@ BAD = {
     "not-object": (b"[1, 2]", "not a calli file"),
 }
 BAD_EDITS = {
-    "version-2": (_set(["version"], 2), "newer calli"),
+    "version-99": (_set(["version"], 99), "newer calli"),
     "negative-width": (
         _set(["strokes", 0, "segments", 0, "w0"], -3),
         "strokes[0].segments[0].w0: must be >= 0",
@@ -118,8 +118,8 @@ def test_usage_error_exit_code_2(strokes_example):
 
 def test_validate_prints_format(strokes_example, trajectory_example, calibration_example):
     for path, fmt in [
-        (strokes_example, "calli.strokes v1"),
-        (trajectory_example, "calli.trajectory v1"),
+        (strokes_example, "calli.strokes v2"),
+        (trajectory_example, "calli.trajectory v2"),
         (calibration_example, "calli.calibration v1"),
     ]:
         res = run(["validate", str(path)])
@@ -128,7 +128,7 @@ def test_validate_prints_format(strokes_example, trajectory_example, calibration
 
 def test_validate_stdin(strokes_example):
     res = run(["validate", "-"], input=strokes_example.read_bytes())
-    assert res.exit_code == 0 and "calli.strokes v1" in res.stdout
+    assert res.exit_code == 0 and "calli.strokes v2" in res.stdout
 
 
 def test_pipe_render_from_stdin(tmp_path, strokes_example):

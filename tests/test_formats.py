@@ -58,6 +58,77 @@ def test_absurd_canvas_states_limit(strokes_example):
     assert _bad(doc) == "x.json: canvas.width: must be <= 16384 (the limit calli accepts)"
 
 
+@pytest.mark.parametrize("value", [1e300, -1e6, 16385])
+def test_coordinate_beyond_canvas_cap_refused(strokes_example, trajectory_example, value):
+    doc = _doc(strokes_example)
+    doc["strokes"][0]["segments"][0]["p2"][1] = value
+    assert "strokes[0].segments[0].p2[1]: must be" in _bad(doc)
+    assert "limit calli accepts" in _bad(doc)
+    doc = _doc(trajectory_example)
+    doc["strokes"][0]["points"][0][0] = value
+    assert "strokes[0].points[0][0]: must be" in _bad(doc)
+
+
+def test_v1_files_upgrade_to_v2(strokes_example, trajectory_example):
+    """The frozen v1 examples are single glyphs in v2: same strokes, no page."""
+    for path in (strokes_example, trajectory_example):
+        old = _doc(path)
+        assert old["version"] == 1
+        obj = F.load(path)
+        assert obj.page is None
+        new = F.to_dict(obj)
+        assert new["version"] == 2 and "page" not in new
+        assert len(new["strokes"]) == len(old["strokes"])
+        assert all("glyph" not in st for st in new["strokes"])
+
+
+def _page_doc(strokes_example):
+    doc = _doc(strokes_example)
+    doc["version"] = 2
+    w, h = doc["canvas"]["width"], doc["canvas"]["height"]
+    doc["page"] = {
+        "width_mm": 60.0,
+        "height_mm": 60.0 * h / w,
+        "glyphs": [{"char": "永", "box": [0, 0, w / 2, h]}, {"char": None, "box": [w / 2, 0, w, h]}],
+    }
+    for i, st in enumerate(doc["strokes"]):
+        st["glyph"] = 0 if i < 3 else 1
+    return doc
+
+
+def test_page_round_trips(strokes_example):
+    obj = F.loads(json.dumps(_page_doc(strokes_example)))
+    assert obj.page.width_mm == 60.0 and [g.char for g in obj.page.glyphs] == ["永", None]
+    assert [s.glyph for s in obj.strokes] == [0, 0, 0, 1, 1]
+    assert F.to_dict(F.loads(F.dumps(obj))) == F.to_dict(obj)
+
+
+def test_page_stroke_glyph_checked(strokes_example):
+    doc = _page_doc(strokes_example)
+    doc["strokes"][4]["glyph"] = 2
+    assert _bad(doc) == "x.json: strokes[4].glyph: the page has 2 glyphs"
+    del doc["strokes"][4]["glyph"]
+    assert _bad(doc) == "x.json: strokes[4]: a page's strokes each name their glyph"
+    doc = _page_doc(strokes_example)
+    del doc["page"]
+    assert "only on a page" in _bad(doc)
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_provenance_coverage_and_fallback_round_trip(strokes_example, version):
+    doc = _doc(strokes_example)
+    doc["version"] = version
+    doc["provenance"]["ink_coverage"] = 0.9731
+    doc["provenance"]["fallback"] = "reference: low confidence 0.71"
+    obj = F.loads(json.dumps(doc))
+    assert obj.provenance.ink_coverage == 0.9731
+    assert obj.provenance.fallback == "reference: low confidence 0.71"
+    again = F.loads(F.dumps(obj)).provenance
+    assert (again.ink_coverage, again.fallback) == (0.9731, "reference: low confidence 0.71")
+    doc["provenance"]["ink_coverage"] = 1.5
+    assert "provenance.ink_coverage: must be <= 1" in _bad(doc)
+
+
 def test_missing_field(strokes_example):
     doc = _doc(strokes_example)
     del doc["strokes"][0]["segments"][0]["p2"]
@@ -72,8 +143,8 @@ def test_wrong_type(strokes_example):
 
 def test_future_version_refused(strokes_example):
     doc = _doc(strokes_example)
-    doc["version"] = 2
-    with pytest.raises(VersionError, match="newer calli.*reads up to v1"):
+    doc["version"] = 3
+    with pytest.raises(VersionError, match="newer calli.*reads up to v2"):
         F.loads(json.dumps(doc))
 
 
