@@ -31,8 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calli.errors import InputError, UnreachableError
-from calli.formats import Calibration, WidthToZ
-from calli.formats import Limits
+from calli.formats import Calibration, Limits, WidthToZ
 from calli.robot.workspace import MAGICIAN, Workspace
 
 if TYPE_CHECKING:

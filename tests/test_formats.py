@@ -89,10 +89,13 @@ def _page_doc(strokes_example):
     doc["page"] = {
         "width_mm": 60.0,
         "height_mm": 60.0 * h / w,
-        "glyphs": [{"char": "永", "box": [0, 0, w / 2, h]}, {"char": None, "box": [w / 2, 0, w, h]}],
+        "glyphs": [
+            {"char": "永", "box": [0, 0, w / 2, h]},
+            {"char": None, "box": [w / 2, 0, w, h]},
+        ],
     }
-    for i, st in enumerate(doc["strokes"]):
-        st["glyph"] = 0 if i < 3 else 1
+    for i, stroke in enumerate(doc["strokes"]):
+        stroke["glyph"] = 0 if i < 3 else 1
     return doc
 
 
