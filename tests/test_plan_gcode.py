@@ -25,13 +25,65 @@ def test_foreign_svg_units_transforms_order_direction(tmp_path):
         len(d.strokes) == 3
     )  # two paths, the second with two subpaths; the invisible rect skipped
     first, second, third = d.strokes
-    # viewBox 200 user units over 100 mm: 0.5 mm per unit; origin moved to the drawing's corner
-    assert first.xy_mm[0] == pytest.approx([0, 0], abs=1e-3)
-    assert first.xy_mm[-1] == pytest.approx([50, 0], abs=1e-3)
+    # viewBox 200 user units over 100 mm: 0.5 mm per unit; the document's own page is kept
+    assert d.extent_mm == pytest.approx((100.0, 50.0), abs=1e-3)
+    assert first.xy_mm[0] == pytest.approx([5, 5], abs=1e-3)
+    assert first.xy_mm[-1] == pytest.approx([55, 5], abs=1e-3)
     assert first.width_mm[0] == pytest.approx(2.0)
     # never reversed: the second path runs right → left as drawn
     assert second.xy_mm[0, 0] > second.xy_mm[-1, 0]
-    assert third.xy_mm[0] == pytest.approx([10, 35], abs=1e-3)
+    assert third.xy_mm[0] == pytest.approx([15, 40], abs=1e-3)
+    assert len(first.xy_mm) == 2  # a straight line stays one segment
+    assert d.notes == ()
+
+
+CURVES_SVG = """<?xml version="1.0"?>
+<svg xmlns="http://www.w3.org/2000/svg" width="80mm" height="60mm" viewBox="0 0 80 60">
+  <path d="M 10 30 C 20 0, 40 60, 50 30 S 70 10, 75 30" stroke="black" fill="none"/>
+  <circle cx="20" cy="45" r="8" stroke="black" fill="none"/>
+  <rect x="55" y="40" width="15" height="10" fill="black"/>
+  <polyline points="{dense}" stroke="black" fill="none"/>
+  <text x="5" y="10">calli</text>
+</svg>"""
+
+
+def _curves_svg(tmp_path):
+    xs = np.linspace(5, 75, 701)  # a straight line sampled every 0.1 mm
+    p = tmp_path / "c.svg"
+    p.write_text(CURVES_SVG.replace("{dense}", " ".join(f"{x:.2f},55" for x in xs)))
+    return p
+
+
+def test_svg_curves_flattened_to_the_tolerance(tmp_path):
+    from calli.plan import FLATTEN_TOL_MM
+
+    d = load_drawing(_curves_svg(tmp_path))
+    curve, circle, rect, dense = d.strokes
+    assert len(dense.xy_mm) == 2  # the oversampled straight line: one segment
+    assert len(rect.xy_mm) == 5  # the filled rectangle's outline
+    # the circle's polygon stays within the tolerance of the true circle, with few points
+    r = np.linalg.norm(circle.xy_mm - [20, 45], axis=1)
+    assert np.abs(r - 8).max() < 1e-3
+    mids = (circle.xy_mm[1:] + circle.xy_mm[:-1]) / 2
+    assert (8 - np.linalg.norm(mids - [20, 45], axis=1)).max() <= FLATTEN_TOL_MM + 1e-6
+    assert len(circle.xy_mm) < 40
+    assert 10 < len(curve.xy_mm) < 60
+    assert any("filled" in n for n in d.notes) and any("<text>" in n for n in d.notes)
+
+
+def test_render_reads_a_foreign_svg(tmp_path):
+    from typer.testing import CliRunner
+
+    from calli.cli import app
+
+    out = tmp_path / "c.png"
+    res = CliRunner().invoke(app, ["render", str(_curves_svg(tmp_path)), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    from PIL import Image
+
+    img = np.asarray(Image.open(out).convert("L"))
+    assert img.shape == (round(60 / 25.4 * 96), round(80 / 25.4 * 96))
+    assert (img < 128).mean() > 0.005
 
 
 def test_svg_size_and_placement(tmp_path):

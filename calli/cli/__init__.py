@@ -11,6 +11,7 @@ from calli.cli._base import app
 # Importing a module registers its commands; --help lists them in this order.
 # isort: off
 from calli.cli import stages  # noqa: F401
+from calli.cli import compose  # noqa: F401
 from calli.cli import robot  # noqa: F401
 from calli.cli import jobs  # noqa: F401
 

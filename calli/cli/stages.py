@@ -215,7 +215,7 @@ def refine(
     seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
     rerun: Rerun = None,
 ) -> None:
-    """Adapt coarse strokes to a writing tool: writes calli.trajectory v1.
+    """Adapt coarse strokes (a glyph or a page) to a writing tool: writes calli.trajectory v2.
 
     [dim]calli decompose g.png | calli refine - --tool brush | calli render - -o out.png[/dim]
     """
@@ -228,16 +228,31 @@ def refine(
 
         strokes = formats.load_as(source, formats.Strokes)
         policy = load_policy(tool, weights)
-        with Recorder(rerun, "refine") as rec, _progress_bar("finetune", finetune) as step:
-            traj = run(
-                strokes,
-                tool,
-                policy=policy,
-                finetune_steps=finetune,
-                progress=step,
-                recorder=rec if rec.enabled else None,
-                seed=seed,
-            )
+        if strokes.page is not None:  # a page from calli compose: glyph by glyph
+            from calli.compose import refine_page
+
+            n = len(strokes.page.glyphs)
+            with _progress_bar("glyphs", n) as step:
+                traj = refine_page(
+                    strokes,
+                    tool,
+                    policy=policy,
+                    finetune_steps=finetune,
+                    seed=seed,
+                    progress=lambda i, total: step(i, total),
+                )
+                step(n, n)
+        else:
+            with Recorder(rerun, "refine") as rec, _progress_bar("finetune", finetune) as step:
+                traj = run(
+                    strokes,
+                    tool,
+                    policy=policy,
+                    finetune_steps=finetune,
+                    progress=step,
+                    recorder=rec if rec.enabled else None,
+                    seed=seed,
+                )
         write_atomic(output, formats.dumps(traj), inputs=(source,))
         if output != "-":
             log(f"wrote {output} ({tool}, {len(traj.strokes)} strokes)")
@@ -275,7 +290,7 @@ def render(
     z_down: Annotated[float, typer.Option("--z-down", help="G-code: pen-down Z, mm.")] = 0.0,
     feed: Annotated[float, typer.Option("--feed", min=1, help="G-code: feed, mm/min.")] = 1500.0,
 ) -> None:
-    """Draw a strokes or trajectory file as PNG, SVG or plotter G-code.
+    """Draw a strokes or trajectory file (a glyph or a page), or an SVG, as PNG, SVG or G-code.
 
     [dim]calli render strokes.json -o out.png --order[/dim]
     [dim]calli render strokes.json -o out.svg --width 80mm[/dim]
@@ -305,7 +320,11 @@ def render(
             return
         if kind == "png" and output == "-" and sys.stdout.isatty():
             raise fail("refusing to write a PNG to the terminal; give -o FILE.png")
-        obj = formats.load_as(source, formats.Strokes, formats.Trajectory)
+        from calli.plan import load_renderable
+
+        obj = load_renderable(source)  # a calli file, or an SVG as `calli write` reads it
+        for note in obj.extra.get("notes", []) if isinstance(obj, formats.Strokes) else []:
+            log(f"{source}: {note}")
         data = (
             r.svg(obj, width_mm, order=order) if kind == "svg" else r.png(obj, size, order, overlay)
         )
