@@ -12,8 +12,7 @@ import pytest
 
 from calli import formats
 from calli.errors import CalliError, InputError, RobotAlarm, RobotError, UnreachableError
-from calli.formats import Calibration, WidthToZ
-from calli.formats import Limits
+from calli.formats import Calibration, Limits, WidthToZ
 from calli.plan import Drawing, PageStroke, load_drawing
 from calli.robot.client import DobotClient, open_port
 from calli.robot.emulator import DobotEmulator, Faults
