@@ -6,31 +6,31 @@ pseudo-terminal served from a thread, which pyserial opens like a USB port. It k
 queue with increasing uint64 indices, refuses targets outside :class:`Workspace` with alarm 0x11,
 records where the pen touched the paper and renders that record to a PNG (line widths from z
 through a callable, so a pressed brush draws wide). Faults can be injected (:class:`Faults`) to
-exercise every error path of the client, and :meth:`DobotEmulator.reconnect` plugs the cable
-back in after a disconnect, keeping the queue and the drawing. The arm's geometry lives in
-:mod:`calli.robot.workspace` and is re-exported here.
+exercise every error path of the client, :meth:`DobotEmulator.reconnect` plugs the cable
+back in after a disconnect, keeping the queue and the drawing, and
+:meth:`DobotEmulator.power_cycle` switches the arm off and on. Whether a queue clear restarts
+the indices is left open by the protocol, so it is an option (``clear_resets_index``).
+The arm's geometry lives in :mod:`calli.robot.workspace`, the pen and its picture in
+:mod:`calli.robot.pen`, the transports in :mod:`calli.robot.serve`; all are re-exported here.
 """
 
 from __future__ import annotations
 
-import contextlib
-import errno
 import itertools
 import math
-import os
-import select
 import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import astuple, dataclass, field, replace
+from dataclasses import astuple, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from calli.errors import CorruptReply
 from calli.robot import commands as c
+from calli.robot.pen import Motion, PenRecorder, png_bytes, render_touches, stamp_discs
 from calli.robot.protocol import Frame, FrameDecoder
+from calli.robot.serve import EmulatedSerial, PtyServer
 from calli.robot.workspace import (
     ALARM_JOINT_LIMIT,
     ALARM_OUT_OF_WORKSPACE,
@@ -80,66 +80,6 @@ class Faults:
             object.__setattr__(self, name, _frozen(getattr(self, name)))
 
 
-class _PenRecorder:
-    """Turns the pen tip's path into polylines of the parts at or below the paper height."""
-
-    def __init__(self, paper_z_mm: float, start: Point) -> None:
-        self.paper_z_mm = paper_z_mm
-        self.strokes: list[list[Point]] = []
-        self._last = start
-        if start[2] <= paper_z_mm:
-            self.strokes.append([start])
-
-    def move(self, p: Point) -> None:
-        a, pz = self._last, self.paper_z_mm
-        if p == a:
-            return
-        down_a, down_b = a[2] <= pz, p[2] <= pz
-        if down_a != down_b:
-            t = (pz - a[2]) / (p[2] - a[2])
-            crossing = (a[0] + t * (p[0] - a[0]), a[1] + t * (p[1] - a[1]), pz)
-            if down_a:
-                self.strokes[-1].append(crossing)
-            else:
-                self.strokes.append([crossing, p])
-        elif down_a:
-            self.strokes[-1].append(p)
-        self._last = p
-
-
-@dataclass
-class _Motion:
-    """One queued command being executed: its path (x, y, z, r) and how long it takes."""
-
-    index: int
-    path: list[Joints]
-    duration_s: float
-    start_s: float = 0.0
-    lengths: list[float] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        total, self.lengths = 0.0, [0.0]
-        for a, b in itertools.pairwise(self.path):
-            total += math.dist(a[:3], b[:3])
-            self.lengths.append(total)
-
-    def split(self, fraction: float) -> list[Joints]:
-        """The path travelled up to ``fraction`` of the length, ending at the exact spot."""
-        if len(self.path) < 2 or self.lengths[-1] == 0.0:
-            return self.path[:1]
-        goal = fraction * self.lengths[-1]
-        out = [self.path[0]]
-        for i in range(1, len(self.path)):
-            if self.lengths[i] >= goal:
-                a, b = self.path[i - 1], self.path[i]
-                span = self.lengths[i] - self.lengths[i - 1]
-                t = 0.0 if span == 0 else (goal - self.lengths[i - 1]) / span
-                out.append(tuple(u + t * (v - u) for u, v in zip(a, b, strict=True)))  # type: ignore[arg-type]
-                return out
-            out.append(self.path[i])
-        return out
-
-
 class _PlanRefused(Exception):
     def __init__(self, code: int, reason: str) -> None:
         self.code, self.reason = code, reason
@@ -154,6 +94,8 @@ class DobotEmulator:
     ``baud`` paces the pty transport like a real serial line. Queued commands get indices from
     1; ``current_index`` is the index of the last finished command (0 before any). A full queue
     silently drops a queued command (counted in ``overflows``): the real behaviour is undocumented.
+    The protocol does not say whether clearing the queue restarts its indices: by default they
+    keep counting; ``clear_resets_index`` restarts them from 1, so both kinds can be tested.
     """
 
     def __init__(
@@ -166,19 +108,21 @@ class DobotEmulator:
         home: c.HomeParams = c.HomeParams(200.0, 0.0, 50.0, 0.0),
         faults: Faults = Faults(),
         baud: int | None = None,
+        clear_resets_index: bool = False,
     ) -> None:
         if time_scale is not None and time_scale <= 0:
             raise ValueError("time_scale must be positive or None")
         self.workspace, self.paper_z_mm, self.time_scale = workspace, paper_z_mm, time_scale
         self.queue_capacity, self.baud, self.faults = queue_capacity, baud, faults
+        self.clear_resets_index = clear_resets_index
         self._lock = threading.RLock()
         self._decoder = FrameDecoder()
         self._home = home
         self._pose: Joints = (home.x_mm, home.y_mm, home.z_mm, home.r_deg)
-        self._pen = _PenRecorder(paper_z_mm, self._pose[:3])
+        self._pen = PenRecorder(paper_z_mm, self._pose[:3])
         self._alarms: set[int] = set()
         self._queue: deque[tuple[int, c.Command, float]] = deque()
-        self._current: _Motion | None = None
+        self._current: Motion | None = None
         self._running = True
         self._free_at = 0.0
         self._next_index = 1
@@ -192,8 +136,8 @@ class DobotEmulator:
         self.ignored = 0
         self.disconnected = False
         self.last_alarm_reason = ""
-        self._thread: threading.Thread | None = None
-        self._fds: dict[str, int] = {}
+        self.power_cycles = 0
+        self._pty = PtyServer(self)
 
     # ---- state, for tests and previews -------------------------------------------------
 
@@ -321,6 +265,8 @@ class DobotEmulator:
             self._force_stop()
         elif isinstance(cmd, c.SetQueuedCmdClear):
             self._queue.clear()
+            if self.clear_resets_index:
+                self._next_index, self._done_index = 1, 0
         elif not self._apply_setting(cmd):
             self.ignored += 1  # motions are only executed from the queue
         return b""
@@ -384,7 +330,7 @@ class DobotEmulator:
             self._current, self._done_index = None, motion.index
         self._running = False
 
-    def _pen_travel_from_start(self, motion: _Motion, fraction: float) -> None:
+    def _pen_travel_from_start(self, motion: Motion, fraction: float) -> None:
         self._pose = motion.path[0]
         self._travel(motion.split(fraction)[1:])
 
@@ -394,11 +340,11 @@ class DobotEmulator:
         if points:
             self._pose = points[-1]
 
-    def _plan(self, index: int, cmd: c.Command) -> _Motion | None:
+    def _plan(self, index: int, cmd: c.Command) -> Motion | None:
         """The motion a queued command makes, or None for one that does not move."""
         start = self._pose
         if isinstance(cmd, c.SetWAITCmd):
-            return _Motion(index, [start], cmd.duration_ms / 1000.0)
+            return Motion(index, [start], cmd.duration_ms / 1000.0)
         if isinstance(cmd, c.SetCPCmd):
             delta = cmd.mode == c.CPMode.RELATIVE
             r_deg = 0.0 if delta else start[3]  # CP carries no r: it keeps the current one
@@ -465,11 +411,11 @@ class DobotEmulator:
                     raise _PlanRefused(*found)
         return path
 
-    def _timed(self, index: int, path: list[Joints], speed_mm_s: float | None = None) -> _Motion:
+    def _timed(self, index: int, path: list[Joints], speed_mm_s: float | None = None) -> Motion:
         if speed_mm_s is None:
             ratio = self._ptp_common.velocity_ratio_pct / 100.0
             speed_mm_s = self._ptp_coord.xyz_velocity_mm_s * ratio
-        motion = _Motion(index, path, 0.0)
+        motion = Motion(index, path, 0.0)
         motion.duration_s = motion.lengths[-1] / max(speed_mm_s, 1e-3)
         return motion
 
@@ -481,28 +427,11 @@ class DobotEmulator:
 
     def start(self) -> str:
         """Serve the protocol on a new pseudo-terminal; returns the path a client opens."""
-        if self._thread is not None:
-            raise RuntimeError("emulator already started")
-        import tty  # POSIX only, like os.openpty
-
-        master, slave = os.openpty()
-        tty.setraw(slave)  # no echo, no line editing, whatever opens it
-        wake_r, wake_w = os.pipe()
-        self._fds = {"master": master, "slave": slave, "wake_r": wake_r, "wake_w": wake_w}
-        self._thread = threading.Thread(target=self._serve, name="dobot-emulator", daemon=True)
-        self._thread.start()
-        return os.ttyname(slave)
+        return self._pty.start()
 
     def stop(self) -> None:
         """Stop serving and close the pseudo-terminal."""
-        thread, self._thread = self._thread, None
-        if thread is None:
-            return
-        with contextlib.suppress(OSError):
-            os.write(self._fds["wake_w"], b"x")
-        thread.join(timeout=2.0)
-        for name in list(self._fds):
-            self._close(name)
+        self._pty.stop()
 
     def reconnect(self) -> str:
         """Plug the cable back in after a disconnect: forget the disconnect fault and serve a
@@ -512,14 +441,24 @@ class DobotEmulator:
             self.disconnected = False
             self.faults = replace(self.faults, disconnect_after=None)
             self._decoder.clear()
-        self.stop()
-        return self.start()
+        if self._pty.running:
+            self._pty.stop()
+            return self._pty.start()
+        return ""
 
-    def _close(self, name: str) -> None:
-        fd = self._fds.pop(name, None)
-        if fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(fd)
+    def power_cycle(self) -> None:
+        """Switch the arm off and on: the motion stops where it is (the pen stays put), the
+        queue, its indices and the alarms are gone, and the link drops (call
+        :meth:`reconnect`). The drawing on the paper stays."""
+        with self._lock:
+            self._advance()
+            self._force_stop()
+            self._queue.clear()
+            self._alarms.clear()
+            self._next_index, self._done_index = 1, 0
+            self._running = True
+            self.disconnected = True
+            self.power_cycles += 1
 
     def __enter__(self) -> str:
         return self.start()
@@ -527,164 +466,9 @@ class DobotEmulator:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def _serve(self) -> None:
-        master, wake_r = self._fds["master"], self._fds["wake_r"]
-        while True:
-            ready, _, _ = select.select([master, wake_r], [], [], 0.5)
-            if wake_r in ready:
-                return
-            if master not in ready:
-                continue
-            if self.disconnected:
-                # The request after the last answered one: vanish like a pulled cable, so the
-                # client's read fails. Closing both ends any earlier could lose the last reply.
-                self._close("master")
-                self._close("slave")
-                return
-            try:
-                data = os.read(master, 4096)
-            except OSError:
-                return
-            chunks = self.handle_bytes(data)
-            if self.baud:
-                time.sleep((len(data) + sum(map(len, chunks))) * 10 / self.baud)
-            try:
-                for chunk in chunks:
-                    os.write(master, chunk)
-            except OSError:
-                return
-
     # ---- preview -------------------------------------------------------------------------
 
-    def render_png(
-        self,
-        path: str | Path | None,
-        *,
-        px_per_mm: float = 4.0,
-        pen_width_mm: float = 0.5,
-        margin_mm: float = 5.0,
-        bounds_mm: tuple[float, float, float, float] | None = None,
-        width_mm: Callable[[np.ndarray], np.ndarray] | None = None,
-    ) -> np.ndarray:
-        """Draw the touch record, seen from above with the robot below the picture (+x points
-        up the image, +y to the left), black on white. ``bounds_mm`` is (x_min, y_min, x_max,
-        y_max); by default the drawing's extent plus ``margin_mm``. ``width_mm`` maps an array
-        of pen z (mm) to line widths (mm), e.g. the inverse of a calibration's width→z map, so a
-        pressed brush shows as a wide line; without it every line is ``pen_width_mm`` wide.
-        Writes a PNG when ``path`` is given; returns the uint8 image (0 = ink)."""
-        import numpy as np
-
-        strokes = self.touches
-        if bounds_mm is None:
-            here = self.pose
-            pts = [p for s in strokes for p in s] or [(here.x_mm, here.y_mm, here.z_mm)]
-            xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-            bounds_mm = (min(xs) - margin_mm, min(ys) - margin_mm)
-            bounds_mm += (max(xs) + margin_mm, max(ys) + margin_mm)
-        x_min, y_min, x_max, y_max = bounds_mm
-        height = max(1, math.ceil((x_max - x_min) * px_per_mm))
-        width = max(1, math.ceil((y_max - y_min) * px_per_mm))
-        lines, widths = [], []
-        for stroke in strokes:
-            xyz = np.asarray(stroke, dtype=float).reshape(-1, 3)
-            # Column from y, row from x; pixel centres at integers, as calli.render draws.
-            cols = (y_max - xyz[:, 1]) * px_per_mm
-            rows = (x_max - xyz[:, 0]) * px_per_mm
-            lines.append(np.column_stack([cols, rows]))
-            w = pen_width_mm if width_mm is None else width_mm(xyz[:, 2])
-            widths.append(np.broadcast_to(np.asarray(w, dtype=float), len(xyz)) * px_per_mm)
-        coverage = stamp_discs((height, width), lines, widths)
-        image = np.round(255.0 * (1.0 - coverage)).astype(np.uint8)
-        if path is not None:
-            Path(path).write_bytes(png_bytes(image, str(path)))
-        return image
-
-
-def stamp_discs(
-    shape_hw: tuple[int, int],
-    polylines_px: Sequence[np.ndarray],
-    widths_px: Sequence[np.ndarray],
-    supersample: int = 4,
-) -> np.ndarray:
-    """Ink coverage in [0, 1] (H, W) of variable-width lines: discs of the local width every
-    quarter pixel along each polyline (N, 2: column, row; pixel centres at integers), drawn on a
-    supersampled canvas and box-filtered, the way :func:`calli.render.ink` draws strokes, so the
-    two can be compared pixel for pixel."""
-    import cv2
-    import numpy as np
-
-    ss, one = max(1, int(supersample)), 16  # cv2 takes 4 fractional bits
-    h, w = shape_hw
-    big = np.zeros((h * ss, w * ss), np.uint8)
-    for xy, wd in zip(polylines_px, widths_px, strict=True):
-        xy, wd = np.asarray(xy, float).reshape(-1, 2), np.asarray(wd, float).reshape(-1)
-        if len(xy) > 1:
-            seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-            along = np.concatenate([[0.0], np.cumsum(seg)])
-            t = np.linspace(0.0, along[-1], max(2, int(np.ceil(along[-1] * 4)) + 1))
-            xy = np.column_stack([np.interp(t, along, xy[:, 0]), np.interp(t, along, xy[:, 1])])
-            wd = np.interp(t, along, wd)
-        for (x, y), d in zip((xy + 0.5) * ss - 0.5, wd * ss, strict=True):
-            radius = max(d / 2.0, 0.5 * ss)
-            centre = (round(x * one), round(y * one))
-            cv2.circle(big, centre, round(radius * one), 255, -1, cv2.LINE_8, 4)
-    if ss > 1:
-        big = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
-    return big.astype(np.float32) / 255.0
-
-
-def png_bytes(image: np.ndarray, name: str = "image") -> bytes:
-    """PNG encoding of a uint8 image."""
-    import cv2
-
-    ok, png = cv2.imencode(".png", image)
-    if not ok:
-        raise OSError(f"could not encode {name} as PNG")
-    return png.tobytes()
-
-
-class EmulatedSerial:
-    """In-memory stand-in for ``serial.Serial``: replies are ready as soon as a write returns.
-
-    ``read`` never joins two reply chunks, so split-reply faults really arrive byte by byte.
-    After a disconnect fault, reads (once the buffer is empty) and writes raise ``OSError``,
-    like pyserial's ``SerialException`` on a vanished USB device.
-    """
-
-    def __init__(self, emulator: DobotEmulator, timeout: float | None = 0.01) -> None:
-        self.emulator = emulator
-        self.timeout = timeout
-        self.is_open = True
-        self._chunks: deque[bytes] = deque()
-
-    def _check(self) -> None:
-        if not self.is_open:
-            raise OSError(errno.EBADF, "port is closed")
-        if self.emulator.disconnected:
-            raise OSError(errno.EIO, "emulated robot disconnected")
-
-    def write(self, data: bytes) -> int:
-        self._check()
-        self._chunks.extend(self.emulator.handle_bytes(bytes(data)))
-        return len(data)
-
-    def read(self, size: int = 1) -> bytes:
-        if not self._chunks:
-            self._check()
-            if self.timeout:
-                time.sleep(min(self.timeout, 0.01))  # what a real port does with nothing to read
-            return b""
-        chunk = self._chunks.popleft()
-        if len(chunk) > size:
-            self._chunks.appendleft(chunk[size:])
-        return chunk[:size]
-
-    @property
-    def in_waiting(self) -> int:
-        return len(self._chunks[0]) if self._chunks else 0
-
-    def reset_input_buffer(self) -> None:
-        self._chunks.clear()
-
-    def close(self) -> None:
-        self.is_open = False
+    def render_png(self, path: str | Path | None, **options: Any) -> np.ndarray:
+        """The touch record drawn from above: see :func:`calli.robot.pen.render_touches`."""
+        here = self.pose
+        return render_touches(self.touches, (here.x_mm, here.y_mm, here.z_mm), path, **options)
