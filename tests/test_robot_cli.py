@@ -64,17 +64,48 @@ def test_write_over_pty(tmp_path, emulator, trajectory_example, calibration_exam
     assert json.loads((tmp_path / "j.json").read_text())["completed"] == [0, 1, 2, 3, 4]
 
 
-def test_out_of_reach_refused_before_motion(
-    tmp_path, emulator, trajectory_example, calibration_example
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--size", "400mm"], "287.2 mm past the right edge"),
+        (["--size", "100mm", "--at", "5,5"], "past the right edge"),
+        (["--size", "40mm", "--at", "-20,0"], "past the left edge"),
+        (["--size", "40mm", "--at", "0,60"], "past the bottom edge"),
+    ],
+)
+def test_off_page_refused_before_motion(
+    tmp_path, emulator, trajectory_example, calibration_example, args, needle
 ):
     emu, port = emulator
-    res = run(
-        "write", trajectory_example, "-c", calibration_example, "--size", "400mm", "--port", port
-    )
+    res = run("write", trajectory_example, "-c", calibration_example, *args, "--port", port)
     assert res.exit_code == 1
     err = res.stderr.strip()
-    assert err.startswith("calli: error: stroke ") and "\n" not in err
-    assert emu.touches == [] and emu.current_index == 0  # nothing moved
+    assert (
+        err.startswith("calli: error: the drawing leaves the 80×80 mm page: ") and "\n" not in err
+    )
+    assert needle in err and "--at" in err
+    assert emu.commands_received == 0 and emu.touches == []  # not a byte, nothing moved
+
+
+def test_out_of_reach_refused_before_motion(tmp_path, emulator, trajectory_example):
+    from calli import formats
+    from calli.calibrate import make_calibration
+
+    emu, port = emulator
+    # a page that reaches past the arm: on the page, but not all of it reachable
+    cal = make_calibration(
+        page_width_mm=400.0,
+        page_height_mm=400.0,
+        page_to_robot=((0, -1, 200), (-1, 0, 60)),
+        check=False,
+    )
+    path = tmp_path / "far.json"
+    path.write_text(formats.dumps(cal))
+    res = run("write", trajectory_example, "-c", path, "--size", "380mm", "--port", port)
+    assert res.exit_code == 1
+    err = res.stderr.strip()
+    assert "stroke " in err and "out of reach" in err and "\n" not in err
+    assert emu.commands_received == 0 and emu.touches == []  # nothing moved
 
 
 def test_missing_port_and_calibration(trajectory_example, calibration_example):

@@ -137,11 +137,12 @@ def test_the_offending_point_and_the_arm_limits_are_named() -> None:
 
 def test_pen_up_travel_between_strokes_is_checked() -> None:
     # Both strokes are reachable, but the straight travel between them passes the base.
-    page = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-    d = drawing({"xy": [(200, 120), (201, 120)]}, {"xy": [(200, -120), (201, -120)]})
+    page = ((1.0, 0.0, 0.0), (0.0, 1.0, -150.0))  # a large page: robot y = page y - 150
+    d = drawing({"xy": [(200, 270), (201, 270)]}, {"xy": [(200, 30), (201, 30)]})
     limits = Limits(r_min_mm=210, r_max_mm=320)
+    big = {"page_width_mm": 400.0, "page_height_mm": 400.0}
     with pytest.raises(UnreachableError, match=r"^pen-up travel to stroke 2 at .*r 20\d\.\d < 210"):
-        plan_motion(d, calibration(page_to_robot=page, limits=limits))
+        plan_motion(d, calibration(page_to_robot=page, limits=limits, **big))
 
 
 def test_travel_from_where_the_arm_stands_is_checked_before_moving(glyph) -> None:

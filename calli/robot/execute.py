@@ -1,8 +1,16 @@
 """Sending a checked :class:`~calli.robot.motion.MotionPlan` to the arm, stroke by stroke.
 
-Clears alarms, sets speeds from the calibration, queues PTP/CP commands, waits on queue
-indices while polling alarms, records progress in the journal, and on Ctrl-C, an alarm or a
-stop request force-stops the arm and lifts the pen.
+Clears alarms, sets speeds from the calibration, queues PTP/CP commands (polling alarms every
+few commands, so an alarm stops the queueing at once), waits on queue indices while polling
+alarms, records progress in the journal, and on Ctrl-C, an alarm or a stop request
+force-stops the arm and lifts the pen.
+
+Resuming trusts nothing it cannot check. A stroke counts as finished only when the journal
+saw its last index reached, or when the robot reports, with no alarm raised, that it reached
+the stroke's last queue index (and no later one) and stands where the stroke's lift ends.
+Everything else — an alarm, a stop, a power cycle (indices restart), a controller whose queue
+clear keeps or restarts its indices, a link lost mid-stroke — redraws the interrupted stroke
+from its start with the pen lifted first. Redrawing a stroke along its own path adds no ink.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ class Progress:
     sent: int  # commands of this stroke queued so far
     commands: int  # commands this stroke needs
     phase: str  # "skip" (already done), "send", "wait" (all queued), "done"
+    glyph: int | None = None  # on a page: the stroke's glyph index
 
 
 @dataclass(frozen=True)
@@ -52,6 +61,14 @@ class _StopRequested(Exception):
     pass
 
 
+#: Alarms are polled after every this many queued commands: at most this many are queued
+#: after an alarm is raised. Each poll is one request; 4 keeps the link above 250 commands/s.
+ALARM_POLL_EVERY = 4
+#: While settling an interrupted stroke, a robot whose index and pose have not moved for this
+#: long is taken to have stopped.
+STALL_S = 1.0
+
+
 def execute(
     plan: MotionPlan,
     client: DobotClient,
@@ -65,10 +82,10 @@ def execute(
 ) -> ExecuteReport:
     """Send ``plan`` to the arm, stroke by stroke. See the module docstring.
 
-    A fresh run clears the robot's queue; a resume never does (it may still hold the
-    interrupted stroke, which is then allowed to finish before the stroke is restarted from its
-    start with the pen lifted). ``home`` homes first (needed after power-up: the base encoder
-    is incremental). ``should_stop()`` is polled between commands; when it returns true the
+    A fresh run clears the robot's queue; a resume first lets a robot still working through
+    the interrupted stroke finish it (it may have, after a lost link), then clears the queue
+    and redraws that stroke from its start unless the robot proves it finished. ``home``
+    homes first (needed after power-up: the base encoder is incremental). ``should_stop()`` is polled between commands; when it returns true the
     arm is stopped and the pen lifted, and the report says ``stopped``. KeyboardInterrupt does
     the same and is re-raised. Flow control (the queue's free space) is the client's.
     """
@@ -94,10 +111,10 @@ def execute(
         )
 
     try:
-        client.clear_alarms()
-        if resume:
+        if resume:  # the alarms tell what happened: read them before clearing
             _settle_interrupted(plan, client, journal, done, wait_timeout_s)
         else:
+            client.clear_alarms()
             client.clear_queue()
         _set_speeds(client, plan)
         client.start_queue()
@@ -107,7 +124,7 @@ def execute(
         todo = [s for s in plan.strokes if s.index not in done]
         for s in plan.strokes:
             if s.index in done and progress:
-                progress(Progress(s.index, n, 0, s.commands, "skip"))
+                progress(Progress(s.index, n, 0, s.commands, "skip", s.glyph))
         if todo:
             _check_travel(client, plan, todo[0])
         for s in todo:
@@ -117,14 +134,16 @@ def execute(
                     raise _StopRequested
                 sent.append(send())
                 sent_total += 1
+                if sent_total % ALARM_POLL_EVERY == 0:
+                    client.check_alarms()
                 if progress:
-                    progress(Progress(s.index, n, len(sent), s.commands, "send"))
+                    progress(Progress(s.index, n, len(sent), s.commands, "send", s.glyph))
             indices[s.index] = (sent[0], sent[-1])
             sent_all = True
             if journal is not None:
                 journal.note_sent(s.index, sent, complete=True)
             if progress:
-                progress(Progress(s.index, n, len(sent), s.commands, "wait"))
+                progress(Progress(s.index, n, len(sent), s.commands, "wait", s.glyph))
             limit = wait_timeout_s or 10.0 + 4.0 * _stroke_s(plan, s)
             client.wait_for_index(sent[-1], limit)
             if journal is not None:
@@ -133,32 +152,39 @@ def execute(
             done.add(s.index)
             current = None
             if progress:
-                progress(Progress(s.index, n, len(sent), s.commands, "done"))
+                progress(Progress(s.index, n, len(sent), s.commands, "done", s.glyph))
     except _StopRequested:
-        _note_partial(journal, current, sent, sent_all)
+        _note_partial(journal, current, sent, sent_all, stopped=True)
         _emergency_lift(client, plan)
         return report(stopped=True)
     except KeyboardInterrupt:
-        _note_partial(journal, current, sent, sent_all)
+        _note_partial(journal, current, sent, sent_all, stopped=True)
         _emergency_lift(client, plan)
         raise
     except PortError:
-        _note_partial(journal, current, sent, sent_all)  # the link is gone: send nothing more
+        # The link is gone: send nothing more. The robot may still finish the stroke; the
+        # resume asks it.
+        _note_partial(journal, current, sent, sent_all, stopped=False)
         raise
     except RobotError:
-        _note_partial(journal, current, sent, sent_all)
+        _note_partial(journal, current, sent, sent_all, stopped=True)
         _emergency_lift(client, plan)  # e.g. an alarm paused the queue with the pen down
         raise
     return report(stopped=False)
 
 
 def _note_partial(
-    journal: Journal | None, stroke: int | None, sent: list[int], sent_all: bool
+    journal: Journal | None, stroke: int | None, sent: list[int], sent_all: bool, stopped: bool
 ) -> None:
     """Record the indices of a stroke cut short while being sent (one whose every command
-    was queued is already recorded as such, and stays so)."""
-    if journal is not None and stroke is not None and not sent_all:
+    was queued is already recorded as such, and stays so); ``stopped``: calli itself stopped
+    the arm (alarm, Ctrl-C, a stop request), so the stroke is known to be unfinished."""
+    if journal is None or stroke is None:
+        return
+    if not sent_all:
         journal.note_sent(stroke, sent, complete=False)
+    if stopped:
+        journal.note_unfinished(stroke)
 
 
 def _stroke_s(plan: MotionPlan, s: StrokeMotion) -> float:
@@ -220,29 +246,44 @@ def _check_travel(client: DobotClient, plan: MotionPlan, first: StrokeMotion) ->
 def _settle_interrupted(
     plan: MotionPlan, client: DobotClient, journal: Journal, done: set, timeout_s: float | None
 ) -> None:
-    """Decide what became of the stroke a disconnect interrupted, without clearing the queue:
-    if the robot executed all its commands it is finished; if it still holds some of them it
-    is allowed to finish those (it is the same stroke, drawn along the same path) and the
-    stroke is then restarted. A robot whose counter is behind the stroke was restarted."""
+    """Decide what became of the stroke the last run was interrupted in, from what the robot
+    reports checked against the journal; then stop and empty the queue. See the module
+    docstring: in doubt the stroke is redrawn."""
     k = journal.interrupted
-    logged = journal.indices(k) if k is not None else []
-    if k is None or k in done or not logged:
-        return
-    stroke = next((s for s in plan.strokes if s.index == k), None)
-    reached, first, last = client.current_index(), logged[0], logged[-1]
-    if stroke is None or reached < first - 1:
-        return
-    if reached < last:
-        client.start_queue()
-        client.wait_for_index(last, timeout_s or 10.0 + 4.0 * _stroke_s(plan, stroke))
+    alarms = client.alarms()
+    if k is not None and k not in done and not alarms and not journal.known_unfinished(k):
+        stroke = next((s for s in plan.strokes if s.index == k), None)
+        logged = journal.indices(k)
+        if stroke is not None and logged and journal.fully_sent(k):
+            last = logged[-1]
+            reached = _settle(client, last, timeout_s or 10.0 + 4.0 * _stroke_s(plan, stroke))
+            pose = client.get_pose()
+            at_lift = _dist((pose.x_mm, pose.y_mm, pose.z_mm), stroke.lift_mm) < 0.5
+            if reached == last and at_lift and not client.alarms():
+                journal.note_completed(k)
+                done.add(k)
+    client.force_stop()  # whatever is left in the queue belongs to a stroke drawn again
+    client.clear_queue()
+    client.clear_alarms()
+
+
+def _settle(client: DobotClient, last: int, timeout_s: float) -> int:
+    """Let a robot that is still working through the queue go on until it reaches ``last``,
+    stops moving (index and pose unchanged for :data:`STALL_S`) or raises an alarm; returns
+    the index it reached."""
+    deadline = time.monotonic() + timeout_s
+    seen, still_since = None, time.monotonic()
+    while True:
         reached = client.current_index()
-    # Every command of the stroke executed (a lost reply may have hidden the lift's index),
-    # and the arm stands where the lift ends.
-    pose = client.get_pose()
-    at_lift = _dist((pose.x_mm, pose.y_mm, pose.z_mm), stroke.lift_mm) < 0.5
-    if journal.fully_sent(k) or (at_lift and reached >= first + stroke.commands - 1):
-        journal.note_completed(k)
-        done.add(k)
+        if reached >= last or client.alarms() or time.monotonic() >= deadline:
+            return reached
+        pose = client.get_pose()
+        now = (reached, round(pose.x_mm, 2), round(pose.y_mm, 2), round(pose.z_mm, 2))
+        if now != seen:
+            seen, still_since = now, time.monotonic()
+        elif time.monotonic() - still_since >= STALL_S:
+            return reached
+        time.sleep(client.poll_s)
 
 
 def _emergency_lift(client: DobotClient, plan: MotionPlan) -> None:

@@ -123,13 +123,31 @@ class Journal:
         """The queue indices of a stroke's commands; ``complete`` once its lift is queued."""
         self.doc["sent"][str(stroke)] = {"indices": _ranges(indices), "complete": complete}
         self.doc["interrupted"] = stroke
+        if self.doc.get("unfinished") is not None and self.doc["unfinished"] != stroke:
+            self.doc["unfinished"] = None
         self.save()
+
+    def note_unfinished(self, stroke: int) -> None:
+        """calli stopped the arm in this stroke (an alarm, Ctrl-C): a resume redraws it."""
+        self.doc["interrupted"] = stroke
+        self.doc["unfinished"] = stroke
+        self.save()
+
+    def known_unfinished(self, stroke: int) -> bool:
+        return self.doc.get("unfinished") == stroke
+
+    @property
+    def pending(self) -> bool:
+        """An earlier run stopped before every stroke was finished."""
+        return len(self.doc.get("completed", [])) < int(self.doc.get("strokes", 0))
 
     def note_completed(self, stroke: int) -> None:
         if stroke not in self.completed:
             self.doc["completed"] = sorted([*self.doc["completed"], stroke])
         if self.doc.get("interrupted") == stroke:
             self.doc["interrupted"] = None
+        if self.doc.get("unfinished") == stroke:
+            self.doc["unfinished"] = None
         self.save()
 
     def save(self) -> None:

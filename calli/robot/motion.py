@@ -22,7 +22,7 @@ import hashlib
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -52,6 +52,7 @@ class StrokeMotion:
     points_mm: np.ndarray  # (N, 4) x_mm, y_mm, z_mm, r_deg of the pen-down run
     lift_mm: Point4  # pen-up above the last point
     turns_r: bool  # r changes along the run: sent as PTP moves, since CP carries no r
+    glyph: int | None = None  # on a page: the glyph the stroke belongs to
 
     @property
     def length_mm(self) -> float:
@@ -96,6 +97,7 @@ class MotionPlan:
     tool: str | None = None
     workspace: Workspace = field(default=MAGICIAN, repr=False)
     limits: tuple[float, float, float, float] = (80.0, 320.0, -90.0, 150.0)  # r, r, z, z
+    glyph_chars: tuple[str | None, ...] = ()  # on a page: each glyph's character
 
     def checksum(self) -> str:
         """SHA-256 of what the arm would do: the journal refuses to resume another plan."""
@@ -188,8 +190,11 @@ def plan_motion(
     something the wrist sets). ``r_offset_deg`` is r when the marker's long side lies along the
     page's +x axis. ``max_dz_per_mm`` bounds how fast z changes per mm travelled; the limiter
     only ever raises z, so it can lighten a stroke but never press harder than asked.
-    Raises :class:`UnreachableError` naming the first stroke and point the arm cannot reach.
+    Raises :class:`InputError` naming the page and by how much when the ink (widths
+    included) leaves the calibrated page, and :class:`UnreachableError` naming the first
+    stroke and point the arm cannot reach.
     """
+    check_on_page(drawing, calibration)
     wz = calibration.width_to_z
     if calibration.pen_up_mm <= calibration.touch_mm:
         raise InputError(
@@ -211,13 +216,44 @@ def plan_motion(
             else np.full(len(xy), float(r_offset_deg))
         )
         runs.append(np.column_stack([xy, z, r]))
-    return plan_runs(
+    plan = plan_runs(
         runs,
         calibration,
         workspace=workspace,
         source=drawing.source,
         tool=drawing.tool,
+        glyph_of=drawing.glyph_of,
     )
+    return replace(plan, glyph_chars=drawing.glyph_chars)
+
+
+#: Ink may overhang the page edge by this much (mm) before a drawing is refused.
+PAGE_SLACK_MM = 0.05
+
+
+def check_on_page(drawing: Drawing, calibration: Calibration) -> None:
+    """Refuse a drawing whose ink leaves the calibrated page, naming the page and by how much
+    on each side, before anything is planned or sent."""
+    if not drawing.strokes:
+        return
+    xy = np.concatenate([s.xy_mm for s in drawing.strokes])
+    half = np.concatenate([np.asarray(s.width_mm, float) / 2.0 for s in drawing.strokes])
+    w, h = calibration.page_width_mm, calibration.page_height_mm
+    over = {
+        "left": float(np.max(half - xy[:, 0])),
+        "right": float(np.max(xy[:, 0] + half - w)),
+        "top": float(np.max(half - xy[:, 1])),
+        "bottom": float(np.max(xy[:, 1] + half - h)),
+    }
+    sides = [f"{v:.1f} mm past the {k} edge" for k, v in over.items() if v > PAGE_SLACK_MM]
+    if sides:
+        x0, y0 = xy.min(axis=0) - half.max()
+        x1, y1 = xy.max(axis=0) + half.max()
+        raise InputError(
+            f"the drawing leaves the {w:g}×{h:g} mm page: {', '.join(sides)} (ink spans "
+            f"x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f} mm); move it with --at or shrink it "
+            "with --size"
+        )
 
 
 def limit_dz(xy: np.ndarray, z: np.ndarray, max_dz_per_mm: float) -> np.ndarray:
@@ -276,8 +312,10 @@ def plan_runs(
     workspace: Workspace | None = None,
     source: str = "",
     tool: str | None = None,
+    glyph_of: tuple[int | None, ...] = (),
 ) -> MotionPlan:
-    """A checked plan from pen-down runs already in robot coordinates ((N, 4) x, y, z, r).
+    """A checked plan from pen-down runs already in robot coordinates ((N, 4) x, y, z, r);
+    ``glyph_of`` gives each run's glyph on a page.
 
     The calibration ladder uses this directly, with z levels of its own.
     """
@@ -296,7 +334,8 @@ def plan_runs(
         approach = (float(pts[0, 0]), float(pts[0, 1]), up, float(pts[0, 3]))
         lift = (float(pts[-1, 0]), float(pts[-1, 1]), up, float(pts[-1, 3]))
         turns = bool(np.ptp(pts[:, 3]) > R_TOLERANCE_DEG)
-        stroke = StrokeMotion(i, approach, pts, lift, turns)
+        glyph = glyph_of[i] if i < len(glyph_of) else None
+        stroke = StrokeMotion(i, approach, pts, lift, turns, glyph)
         _check_stroke(stroke, prev, ws, limits)
         strokes.append(stroke)
         prev = lift
