@@ -85,9 +85,10 @@ def execute(
     A fresh run clears the robot's queue; a resume first lets a robot still working through
     the interrupted stroke finish it (it may have, after a lost link), then clears the queue
     and redraws that stroke from its start unless the robot proves it finished. ``home``
-    homes first (needed after power-up: the base encoder is incremental). ``should_stop()`` is polled between commands; when it returns true the
-    arm is stopped and the pen lifted, and the report says ``stopped``. KeyboardInterrupt does
-    the same and is re-raised. Flow control (the queue's free space) is the client's.
+    homes first (needed after power-up: the base encoder is incremental). ``should_stop()``
+    is polled between commands; when it returns true the arm is stopped and the pen lifted,
+    and the report says ``stopped``. KeyboardInterrupt does the same and is re-raised. Flow
+    control (the queue's free space) is the client's.
     """
     if resume and journal is None:
         raise InputError("resuming needs the journal of the interrupted run")
