@@ -132,6 +132,7 @@ class DobotEmulator:
         self._ptp_jump = c.SetPTPJumpParams()
         self._cp = c.SetCPParams()
         self.commands_received = 0
+        self.queued = 0  # queued commands accepted, over the emulator's life
         self.overflows = 0
         self.ignored = 0
         self.disconnected = False
@@ -238,6 +239,7 @@ class DobotEmulator:
                 return None
             index, self._next_index = self._next_index, self._next_index + 1
             self._queue.append((index, cmd, time.monotonic()))
+            self.queued += 1
             self._advance()
             return Frame(frame.id, frame.ctrl, struct.pack("<Q", index))
         return Frame(frame.id, frame.ctrl, self._immediate(cmd))
