@@ -440,12 +440,28 @@ def make_calibration(
 def with_fit(
     calibration: Calibration, fit: WidthToZ, measurements: Sequence[tuple[float, float]]
 ) -> Calibration:
-    """The calibration with a new width→z map and the measurements it was fitted to."""
+    """The calibration with a new width→z map and the measurements it was fitted to. Touch
+    and pen-up follow the fit (:func:`touch_from_fit`): the touch height is where the fit
+    draws its narrowest measured line, and pen-up keeps its clearance above it, so a fit near
+    z −40 mm never leaves touch at 0 and the pen 60 mm up."""
+    touch = touch_from_fit(fit)
+    clearance = max(calibration.pen_up_mm - calibration.touch_mm, MIN_CLEARANCE_MM)
     return replace(
         calibration,
         width_to_z=fit,
         measurements=tuple((float(z), float(w)) for z, w in measurements),
+        touch_mm=touch,
+        pen_up_mm=touch + clearance,
     )
+
+
+#: The least pen-up clearance above the touch height a fit leaves (mm).
+MIN_CLEARANCE_MM = 10.0
+
+
+def touch_from_fit(fit: WidthToZ) -> float:
+    """The z (mm) at which the fit draws its narrowest measured line: where the pen touches."""
+    return round(float(fit.z_mm(fit.domain_mm[0])), 3)
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> None:

@@ -5,6 +5,9 @@ commands M3 S<value> / M5 (``pen="servo"``), each followed by a dwell so the pen
 Strokes are written in their order and direction: never sorted, merged or reversed, since that
 would destroy a calligraphy stroke. GRBL's Y usually points up, page Y points down: by default
 the page is flipped about its height so the drawing is not mirrored.
+
+Pen heights come from a plotter profile (:data:`PLOTTERS`), never from a robot calibration:
+a Dobot's z (say −30 mm at the paper) means nothing to a plotter whose pen touches at Z0.
 """
 
 from __future__ import annotations
@@ -29,6 +32,24 @@ class GcodeSettings:
     z_mm_min: float = 600.0
     flip_y: bool = True  # machine Y up: y_machine = page_height - y_page
     width_to_z: object | None = None  # a calli.formats.WidthToZ: z varies with stroke width
+
+
+#: Plotter profiles by name: the pen axis and its heights for common GRBL builds.
+PLOTTERS: dict[str, GcodeSettings] = {
+    "grbl-z": GcodeSettings(pen="z", z_up_mm=5.0, z_down_mm=0.0),
+    "grbl-servo": GcodeSettings(pen="servo"),
+}
+
+
+def plotter(name: str) -> GcodeSettings:
+    """The profile called ``name`` (see :data:`PLOTTERS`)."""
+    from calli.errors import InputError
+
+    try:
+        return PLOTTERS[name]
+    except KeyError:
+        known = ", ".join(PLOTTERS)
+        raise InputError(f"unknown plotter {name!r}; choose one of {known}") from None
 
 
 def to_gcode(drawing: Drawing, settings: GcodeSettings = GcodeSettings()) -> str:

@@ -196,3 +196,15 @@ def test_a_page_partly_out_of_reach_is_refused_naming_the_corner() -> None:
 def test_jog_corner_reads_the_pose() -> None:
     emu = DobotEmulator()
     assert jog_corner(DobotClient(emu.serial())) == (200.0, 0.0, 50.0)  # the emulator's home
+
+
+def test_fit_moves_touch_and_pen_up_to_where_the_fit_draws() -> None:
+    """A ladder measured near z −40 mm: touch and pen-up follow it, clearance kept."""
+    from calli.calibrate import fit_width_to_z, make_calibration, touch_from_fit, with_fit
+
+    m = [(-38.0, 0.0), (-39.0, 0.8), (-40.0, 1.9), (-41.0, 3.1), (-42.0, 4.0)]
+    fit, _ = fit_width_to_z(m, "linear")
+    base = make_calibration(check=False)
+    cal = with_fit(base, fit, m)
+    assert -39.5 < cal.touch_mm == touch_from_fit(fit) < -38.0
+    assert cal.pen_up_mm - cal.touch_mm == base.pen_up_mm - base.touch_mm

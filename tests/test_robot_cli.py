@@ -117,12 +117,46 @@ def test_missing_port_and_calibration(trajectory_example, calibration_example):
     assert res.exit_code == 1 and "--port" in res.stderr
 
 
-def test_write_gcode_uses_calibration(tmp_path, strokes_example, calibration_example):
+def test_write_gcode_z_comes_from_the_plotter(tmp_path, strokes_example, calibration_example):
     out = tmp_path / "a.gcode"
     res = run("write", strokes_example, "-c", calibration_example, "--size", "60mm", "--gcode", out)
     assert res.exit_code == 0, res.output
     g = out.read_text()
-    assert g.count("; stroke ") == 5 and "G0 Z20.000" in g
+    assert g.count("; stroke ") == 5 and "G0 Z5.000" in g and "G1 Z0.000" in g
+    cal = F.load(calibration_example)
+    assert f"Z{cal.touch_mm:.3f}" not in g and f"Z{cal.pen_up_mm:.3f}" not in g
+    res = run("write", strokes_example, "--plotter", "grbl-servo", "--gcode", out)
+    assert res.exit_code == 0 and "M3 S1000" in out.read_text()
+    res = run("write", strokes_example, "-c", calibration_example, "--size", "90mm", "--gcode", out)
+    assert res.exit_code == 1 and "leaves the 80×80 mm page" in res.stderr
+
+
+def test_an_interrupted_run_names_resume_and_refuses_a_silent_redraw(
+    tmp_path, trajectory_example, calibration_example
+):
+    emu = DobotEmulator(paper_z_mm=0.0)
+    port = emu.start()
+    args = ["write", trajectory_example, "-c", calibration_example, "--size", "60mm"]
+    args += ["--journal", tmp_path / "j.json", "--port", port]
+    try:
+        emu.set_faults(type(emu.faults)(disconnect_after=60))
+        res = run(*args)
+        assert res.exit_code == 1
+        err = res.stderr.strip().splitlines()[-1]  # (above it: the progress bars)
+        assert err.startswith("calli: error: lost the serial connection") and "--resume" in err
+        port = emu.reconnect()
+        args[-1] = port
+        res = run(*args)  # forgetting --resume: refused, nothing sent
+        assert res.exit_code == 1 and "--resume" in res.stderr and "--restart" in res.stderr
+        received = emu.commands_received
+        assert run(*args, "--resume", "--restart").exit_code == 2
+        res = run(*args, "--resume")
+        assert res.exit_code == 0, res.output
+        assert "already done" in res.stderr and emu.commands_received > received
+        res = run(*args)  # the journal is complete: a new run needs no flag
+        assert res.exit_code == 0, res.output
+    finally:
+        emu.stop()
 
 
 def test_calibrate_fit_and_page(tmp_path, calibration_example):

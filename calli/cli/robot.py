@@ -23,6 +23,7 @@ from calli.cli._base import (
     parse_length_mm,
     parse_xy,
 )
+from calli.errors import RobotError
 
 
 @app.command()
@@ -45,6 +46,10 @@ def write(
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue an interrupted run from its journal.")
     ] = False,
+    restart: Annotated[
+        bool,
+        typer.Option("--restart", help="Start again from stroke 1 although a run was cut short."),
+    ] = False,
     journal: Annotated[
         Path | None, typer.Option("--journal", help="Journal file (default: FILE.journal.json).")
     ] = None,
@@ -53,34 +58,43 @@ def write(
         Path | None,
         typer.Option("--gcode", help="Write GRBL G-code here instead of moving an arm."),
     ] = None,
+    plotter: Annotated[
+        str, typer.Option("--plotter", help="G-code: plotter profile, grbl-z or grbl-servo.")
+    ] = "grbl-z",
     baud: Baud = 115200,
 ) -> None:
-    """Write a trajectory, strokes file or SVG with a Dobot Magician (or as G-code).
+    """Write a trajectory, strokes file (a glyph or a page) or SVG with a Dobot Magician (or as
+    G-code).
 
-    Every point, including approach and travel, is checked against the reach, z range and
-    joint limits before the first motion. Ctrl-C force-stops the arm and lifts the pen.
+    The drawing must stay on the calibrated page, and every point, including approach and
+    travel, is checked against the reach, z range and joint limits before the first motion.
+    Ctrl-C force-stops the arm and lifts the pen; --resume continues from the journal.
 
     [dim]calli write yong-brush.json --port /dev/ttyUSB0 --calibration cal.json --size 60mm[/dim]
+    [dim]calli write page-fude.json -p /dev/ttyUSB0 -c cal.json   # a page from calli compose[/dim]
     """
     with handled():
         from calli.io import write_atomic
         from calli.plan import load_drawing
 
+        if resume and restart:
+            raise fail("give --resume or --restart, not both", 2)
         cal = _load_calibration(calibration, required=gcode is None)
         size_mm = parse_length_mm(size) if size else None
         drawing = load_drawing(source, size_mm=size_mm, at_mm=parse_xy(at) or (0.0, 0.0))
+        for note in drawing.notes:
+            log(f"{source}: {note}")
         if gcode is not None:
-            from calli.gcode import GcodeSettings, to_gcode
+            from calli.gcode import plotter as profile
+            from calli.gcode import to_gcode
 
-            settings = (
-                GcodeSettings(
-                    z_up_mm=cal.pen_up_mm, z_down_mm=cal.touch_mm, width_to_z=cal.width_to_z
-                )
-                if cal is not None
-                else GcodeSettings()
-            )
+            settings = profile(plotter)  # pen heights are the plotter's, not the arm's z
+            if cal is not None:
+                from calli.robot.motion import check_on_page
+
+                check_on_page(drawing, cal)
             write_atomic(gcode, to_gcode(drawing, settings), inputs=(source,))
-            log(f"wrote {gcode} ({len(drawing.strokes)} strokes)")
+            log(f"wrote {gcode} ({len(drawing.strokes)} strokes, {plotter})")
             return
         from calli.robot.execute import execute
         from calli.robot.journal import Journal, file_sha256
@@ -101,31 +115,89 @@ def write(
 
         jpath = journal or Path(f"{source if source != '-' else 'calli-write'}.journal.json")
         sha = file_sha256(source) if source != "-" else None
+        if not resume and not restart:
+            resume = _ask_about_earlier_run(jpath)
         serial_port = open_port(port, baud)  # a missing port fails before any file is written
         j = Journal.open(jpath, plan, resume=resume, source_sha256=sha)
-        with DobotClient(serial_port) as client, _stroke_bars() as progress:
-            report = execute(plan, client, journal=j, resume=resume, home=home, progress=progress)
+        n = len(plan.strokes)
+        try:
+            with DobotClient(serial_port) as client, _stroke_bars(plan) as progress:
+                report = execute(
+                    plan, client, journal=j, resume=resume, home=home, progress=progress
+                )
+        except RobotError as e:
+            done = len(j.completed)
+            hint = f"{done} of {n} strokes are done; continue with --resume (journal {jpath})"
+            raise type(e)(f"{e}; {hint}") from None
+        except KeyboardInterrupt:
+            done = len(j.completed)
+            raise fail(
+                f"interrupted after {done} of {n} strokes, the pen lifted; continue with "
+                f"--resume (journal {jpath})",
+                130,
+            ) from None
         log(
             f"drew {len(report.drawn)} strokes ({len(report.skipped)} already done) in "
             f"{report.elapsed_s:.1f} s, {report.commands} commands"
         )
 
 
+def _ask_about_earlier_run(jpath: Path) -> bool:
+    """When a journal says an earlier run stopped short: ask (on a terminal) whether to resume
+    it, or refuse naming --resume and --restart. Returns whether to resume."""
+    from calli.errors import InputError
+    from calli.robot.journal import Journal
+
+    if not jpath.exists():
+        return False
+    try:
+        earlier = Journal.load(jpath)
+    except InputError:
+        return False  # not ours to judge: it is replaced
+    if not earlier.pending:
+        return False
+    done, total = len(earlier.completed), earlier.doc.get("strokes", "?")
+    what = f"an earlier run stopped after {done} of {total} strokes (journal {jpath})"
+    if sys.stdin.isatty() and sys.stderr.isatty():
+        answer = typer.prompt(f"{what}: [r]esume, [s]tart again or [q]uit?", default="r")
+        if answer.strip().lower().startswith("r"):
+            return True
+        if answer.strip().lower().startswith("s"):
+            return False
+        raise typer.Exit(1)
+    raise InputError(f"{what}: give --resume to continue it or --restart to start again")
+
+
 @contextmanager
-def _stroke_bars():
-    """One progress bar per stroke, on stderr."""
+def _stroke_bars(plan=None):
+    """One progress bar per stroke, on stderr; on a page, one per glyph (its strokes' commands
+    together)."""
     from rich.progress import TextColumn
 
+    chars = plan.glyph_chars if plan is not None else ()
+    per_glyph: dict[int | None, int] = {}
+    if chars:
+        for s in plan.strokes:
+            per_glyph[s.glyph] = per_glyph.get(s.glyph, 0) + s.commands
     with _progress(TextColumn("{task.description}"), transient=False) as bars:
-        tasks: dict[int, int] = {}
+        tasks: dict = {}
+        done: dict = {}
 
         def progress(p) -> None:
             if p.phase == "skip":
                 return
-            if p.stroke not in tasks:
-                label = f"stroke {p.stroke + 1}/{p.strokes}"
-                tasks[p.stroke] = bars.add_task(label, total=max(p.commands, 1))
-            bars.update(tasks[p.stroke], completed=p.commands if p.phase == "done" else p.sent)
+            if chars and p.glyph is not None:
+                key, total = ("g", p.glyph), per_glyph[p.glyph]
+                label = f"glyph {p.glyph + 1}/{len(chars)} {chars[p.glyph] or ''}"
+            else:
+                key, total, label = p.stroke, p.commands, f"stroke {p.stroke + 1}/{p.strokes}"
+            if key not in tasks:
+                tasks[key] = bars.add_task(label, total=max(total, 1))
+                done[key] = 0
+            sent = p.commands if p.phase == "done" else p.sent
+            bars.update(tasks[key], completed=done[key] + sent)
+            if p.phase == "done":
+                done[key] += p.commands
 
         yield progress
 
@@ -256,6 +328,11 @@ def calibrate_fit(
             typer.echo(f"{k:17s} rms {rms:.3f} mm, max {worst:.3f} mm, knots {fits[k].knots}")
         base = _load_calibration(calibration, required=False) or C.make_calibration()
         cal = C.with_fit(base, fits[kind], m)
+        if (cal.touch_mm, cal.pen_up_mm) != (base.touch_mm, base.pen_up_mm):
+            log(
+                f"touch z {base.touch_mm:g} → {cal.touch_mm:g} mm (the fit's narrowest line), "
+                f"pen-up {base.pen_up_mm:g} → {cal.pen_up_mm:g} mm"
+            )
         if plot:
             write_atomic(plot, C.plot_fit(m, fits, None))
             log(f"wrote {plot}")
