@@ -43,7 +43,12 @@ MeasurementList = list[tuple[float, float]]  # (z_mm, width_mm)
 
 #: A page straight in front of the arm, its top edge 290 mm out, centred on the x axis:
 #: page +x runs along robot −y and page +y (down the page) toward the base.
-DEFAULT_PAGE: Affine = ((0.0, -1.0, 290.0), (-1.0, 0.0, 40.0))
+#: The page upright for a person facing the robot across the table: its top edge nearest the
+#: base, page +x along robot +y (the person's right), page +y (down the page) along robot +x,
+#: top-left corner at robot (210, −40). ``calibrate page --angle 90`` (the default) gives it.
+DEFAULT_PAGE: Affine = ((0.0, 1.0, 210.0), (1.0, 0.0, -40.0))
+#: The same page upright for someone behind the robot (``--angle -90 --origin 290,40``).
+BEHIND_PAGE: Affine = ((0.0, -1.0, 290.0), (-1.0, 0.0, 40.0))
 MAX_KNOTS = 8
 
 

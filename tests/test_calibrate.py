@@ -7,6 +7,7 @@ import pytest
 
 from calli import formats
 from calli.calibrate import (
+    BEHIND_PAGE,
     DEFAULT_PAGE,
     check_page,
     fit_width_to_z,
@@ -54,7 +55,10 @@ def test_ladder_draws_one_line_per_level_with_the_pen_lifted_between() -> None:
 
 
 def test_ladder_points_are_checked() -> None:
+    behind = make_calibration(page_to_robot=BEHIND_PAGE)  # the page's top edge far out
     with pytest.raises(UnreachableError, match=r"^stroke 3, .*below the z limit"):
+        ladder_plan(behind, [0.0, -50.0, -95.0])
+    with pytest.raises(UnreachableError, match=r"^stroke 2, .*joint J3"):  # near the base
         ladder_plan(None, [0.0, -50.0, -95.0])
     with pytest.raises(InputError, match="does not fit"):
         ladder_plan(None, ladder_levels(0.0, 6.0, 30), spacing_mm=4)
@@ -167,7 +171,8 @@ def test_plot_and_calibration_file(tmp_path) -> None:
 
 def test_page_from_entry_and_from_corners_agree() -> None:
     entered = page_from_entry((290.0, 40.0), -90.0)
-    assert entered == DEFAULT_PAGE
+    assert entered == BEHIND_PAGE
+    assert page_from_entry((210.0, -40.0), 90.0) == DEFAULT_PAGE
     jogged = page_from_corners((290.0, 40.0), (290.0, -40.0), 80.0, 80.0)
     assert jogged == entered
     cal = make_calibration(page_to_robot=page_from_entry((250.0, 0.0), 0.0), check=False)

@@ -349,8 +349,13 @@ def calibrate_page(
         str | None, typer.Option("--origin", help="Robot X,Y (mm) of the page's top-left corner.")
     ] = None,
     angle: Annotated[
-        float, typer.Option("--angle", help="Direction of the page's +x in robot degrees.")
-    ] = -90.0,
+        float,
+        typer.Option(
+            "--angle",
+            help="Direction of the page's +x in robot degrees: 90 reads upright facing the "
+            "robot, -90 from behind it.",
+        ),
+    ] = 90.0,
     jog: Annotated[
         bool, typer.Option("--jog", help="Read the two top corners from the arm (jog to each).")
     ] = False,
