@@ -4,6 +4,8 @@ The emulator serves a pty and, by default, paces its side like a 115200-baud lin
 byte), so the figure approximates the wire-bound rate of a real Magician; ``--baud 0`` removes
 the pacing to measure the Python overhead alone. Motions execute instantly, so the queue never
 fills and only the stop-and-wait round trips (plus the occasional left-space query) count.
+The second figure is what ``calli write`` gets: the same link through ``execute``, which also
+polls the alarms every few commands and waits for each stroke to finish.
 
     python bench/robot_throughput.py -n 2000
 """
@@ -46,6 +48,36 @@ def run(n: int, baud: int) -> float:
     return n / elapsed
 
 
+def run_execute(n: int, baud: int) -> tuple[float, int]:
+    """Write a plan of about ``n`` queued commands with ``execute``; (commands/s, commands)."""
+    import numpy as np
+
+    from calli.calibrate import make_calibration
+    from calli.plan import Drawing, PageStroke
+    from calli.robot.execute import execute
+    from calli.robot.motion import plan_motion
+
+    per = 100  # points per stroke
+    t = np.linspace(0.0, 1.0, per)
+    strokes = tuple(
+        PageStroke(
+            np.column_stack([5 + 70 * t, np.full(per, 5.0 + (k % 70))]),
+            np.full(per, 1.0),
+            np.full(per, np.nan),
+        )
+        for k in range(max(1, n // (per + 2)))
+    )
+    plan = plan_motion(Drawing(strokes, None, "bench", (80.0, 80.0)), make_calibration())
+    emulator = DobotEmulator(baud=baud or None, paper_z_mm=0.0)
+    path = emulator.start()
+    try:
+        with DobotClient.open(path, baud or 115200) as robot:
+            report = execute(plan, robot)
+    finally:
+        emulator.stop()
+    return report.commands / report.elapsed_s, report.commands
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-n", type=int, default=2000, help="queued CP commands to send")
@@ -57,6 +89,8 @@ def main() -> None:
     bound = f", wire bound {args.baud / 10 / (request + reply):.0f}/s" if args.baud else ""
     pacing = f"paced at {args.baud} baud" if args.baud else "unpaced"
     print(f"{args.n} queued CP commands over a pty ({pacing}): {rate:.0f} commands/s{bound}")
+    rate, sent = run_execute(args.n, args.baud)
+    print(f"{sent} commands through execute (alarms polled, {pacing}): {rate:.0f} commands/s")
 
 
 if __name__ == "__main__":

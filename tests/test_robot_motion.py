@@ -227,7 +227,7 @@ def test_glyph_end_to_end_over_a_pty_matches_the_render(glyph, glyph_plan, capsy
     score = iou(drawn, rendered)
     with capsys.disabled():
         print(f"\nemulator drawing vs calli render IoU = {score:.3f} ({traj.provenance.method})")
-    assert score >= 0.9
+    assert score >= 0.95  # 0.93 before the emulator picture moved to pixel centres
 
 
 def test_disconnect_then_resume_draws_each_stroke_once(glyph_plan, tmp_path) -> None:

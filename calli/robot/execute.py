@@ -63,7 +63,7 @@ class _StopRequested(Exception):
 
 #: Alarms are polled after every this many queued commands: at most this many are queued
 #: after an alarm is raised. Each poll is one request; 4 keeps the link above 250 commands/s.
-ALARM_POLL_EVERY = 4
+ALARM_POLL_EVERY = 8
 #: While settling an interrupted stroke, a robot whose index and pose have not moved for this
 #: long is taken to have stopped.
 STALL_S = 1.0

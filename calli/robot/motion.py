@@ -426,23 +426,36 @@ def robot_to_page(plan: MotionPlan, xy_robot: np.ndarray) -> np.ndarray:
     return (np.asarray(xy_robot, float) - m[:, 2]) @ inv.T
 
 
-def preview_png(plan: MotionPlan, path: str | Path | None = None, px_per_mm: float = 4.0) -> bytes:
-    """PNG of what the arm will draw, on the page (x right, y down), black on white: each
-    pen-down run as a line whose width is what its z draws (the inverse of width→z). Writes
-    the file atomically when ``path`` is given; returns the PNG bytes either way."""
-    from calli.io import write_atomic
-    from calli.robot.emulator import png_bytes, stamp_discs
+def draw_on_page(
+    plan: MotionPlan, runs_xyz: list[np.ndarray], px_per_mm: float = 4.0
+) -> np.ndarray:
+    """Robot pen-down runs ((N, 3) x, y, z mm: the plan's, or an emulator's touch record) drawn
+    on the page (x right, y down), black on white (uint8, 0 = ink): each run a line whose
+    width is what its z draws (the inverse of width→z)."""
+    from calli.robot.emulator import stamp_discs
 
     w_mm, h_mm = plan.page_size_mm
     shape = (max(1, math.ceil(h_mm * px_per_mm)), max(1, math.ceil(w_mm * px_per_mm)))
     lines, widths = [], []
-    for s in plan.strokes:
-        lines.append(robot_to_page(plan, s.points_mm[:, :2]) * px_per_mm)
-        z = s.points_mm[:, 2]
+    for run in runs_xyz:
+        run = np.asarray(run, float).reshape(-1, 3)
+        # page mm → continuous px (x right, y down), then to stamp_discs' pixel-centre grid
+        lines.append(robot_to_page(plan, run[:, :2]) * px_per_mm - 0.5)
+        z = run[:, 2]
         w = np.full(len(z), 0.5) if plan.width_to_z is None else width_from_z(plan.width_to_z, z)
         widths.append(w * px_per_mm)
     coverage = stamp_discs(shape, lines, widths)
-    data = png_bytes(np.round(255.0 * (1.0 - coverage)).astype(np.uint8), "the preview")
+    return np.round(255.0 * (1.0 - coverage)).astype(np.uint8)
+
+
+def preview_png(plan: MotionPlan, path: str | Path | None = None, px_per_mm: float = 4.0) -> bytes:
+    """PNG of what the arm will draw, on the page (see :func:`draw_on_page`). Writes the file
+    atomically when ``path`` is given; returns the PNG bytes either way."""
+    from calli.io import write_atomic
+    from calli.robot.emulator import png_bytes
+
+    image = draw_on_page(plan, [s.points_mm[:, :3] for s in plan.strokes], px_per_mm)
+    data = png_bytes(image, "the preview")
     if path is not None:
         write_atomic(path, data)
     return data

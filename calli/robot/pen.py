@@ -107,9 +107,10 @@ def render_touches(
     lines, widths = [], []
     for stroke in strokes:
         xyz = np.asarray(stroke, dtype=float).reshape(-1, 3)
-        # Column from y, row from x; pixel centres at integers, as calli.render draws.
-        cols = (y_max - xyz[:, 1]) * px_per_mm
-        rows = (x_max - xyz[:, 0]) * px_per_mm
+        # Column from y, row from x, in continuous px (pixel j covers [j, j+1)), then moved to
+        # stamp_discs' grid of pixel centres at integers, as calli.render draws.
+        cols = (y_max - xyz[:, 1]) * px_per_mm - 0.5
+        rows = (x_max - xyz[:, 0]) * px_per_mm - 0.5
         lines.append(np.column_stack([cols, rows]))
         w = pen_width_mm if width_mm is None else width_mm(xyz[:, 2])
         widths.append(np.broadcast_to(np.asarray(w, dtype=float), len(xyz)) * px_per_mm)
