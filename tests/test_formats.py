@@ -14,7 +14,16 @@ def _doc(path):
     return json.loads(path.read_text())
 
 
-@pytest.mark.parametrize("name", ["strokes.v1.json", "trajectory.v1.json", "calibration.v1.json"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "strokes.v1.json",
+        "trajectory.v1.json",
+        "calibration.v1.json",
+        "strokes.v2.json",
+        "trajectory.v2.json",
+    ],
+)
 def test_examples_validate_and_round_trip(name):
     from conftest import EXAMPLES
 
@@ -97,6 +106,17 @@ def _page_doc(strokes_example):
     for i, stroke in enumerate(doc["strokes"]):
         stroke["glyph"] = 0 if i < 3 else 1
     return doc
+
+
+def test_page_examples(strokes_example):
+    from conftest import EXAMPLES
+
+    page = F.load_as(EXAMPLES / "strokes.v2.json", F.Strokes)
+    traj = F.load_as(EXAMPLES / "trajectory.v2.json", F.Trajectory)
+    assert [g.char for g in page.page.glyphs] == ["永", "字"] == [g.char for g in traj.page.glyphs]
+    assert page.canvas.width_px / page.page.width_mm == pytest.approx(256 / 24)
+    assert sorted({s.glyph for s in page.strokes}) == [0, 1]
+    assert len(traj.glyph_of) == len(traj.strokes) and set(traj.glyph_of) == {0, 1}
 
 
 def test_page_round_trips(strokes_example):
