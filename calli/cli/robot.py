@@ -214,6 +214,12 @@ def emulate(
     speed: Annotated[
         float | None, typer.Option("--speed", min=0.01, help="Simulate motion at N× real time.")
     ] = None,
+    clear_resets_index: Annotated[
+        bool,
+        typer.Option(
+            "--clear-resets-index", help="A queue clear restarts the indices from 1 (else kept)."
+        ),
+    ] = False,
     baud: Baud = 115200,
 ) -> None:
     """Run a Dobot Magician emulator on a pseudo-terminal; prints its port, runs until Ctrl-C.
@@ -228,7 +234,12 @@ def emulate(
 
         cal = _load_calibration(calibration, required=False)
         paper = cal.touch_mm if cal else 0.0
-        emu = DobotEmulator(paper_z_mm=paper + 0.05, time_scale=speed, baud=baud)
+        emu = DobotEmulator(
+            paper_z_mm=paper + 0.05,
+            time_scale=speed,
+            baud=baud,
+            clear_resets_index=clear_resets_index,
+        )
         typer.echo(emu.start())
         sys.stdout.flush()
         log("emulating a Dobot Magician; Ctrl-C to stop")
