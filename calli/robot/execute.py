@@ -1,7 +1,7 @@
 """Sending a checked :class:`~calli.robot.motion.MotionPlan` to the arm, stroke by stroke.
 
 Clears alarms, sets speeds from the calibration, queues PTP/CP commands (polling alarms every
-few commands, so an alarm stops the queueing at once), waits on queue indices while polling
+8 commands, so an alarm stops the queueing at once), waits on queue indices while polling
 alarms, records progress in the journal, and on Ctrl-C, an alarm or a stop request
 force-stops the arm and lifts the pen.
 
@@ -61,8 +61,9 @@ class _StopRequested(Exception):
     pass
 
 
-#: Alarms are polled after every this many queued commands: at most this many are queued
-#: after an alarm is raised. Each poll is one request; 4 keeps the link above 250 commands/s.
+#: Alarms are polled after every this many queued commands, so fewer than this many more are
+#: queued after an alarm is raised (the queue is paused and then cleared, so they never run).
+#: Each poll is one request: 8 costs an eighth of the link's rate.
 ALARM_POLL_EVERY = 8
 #: While settling an interrupted stroke, a robot whose index and pose have not moved for this
 #: long is taken to have stopped.
