@@ -1,7 +1,7 @@
 """Sending a checked :class:`~calli.robot.motion.MotionPlan` to the arm, stroke by stroke.
 
 Clears alarms, sets speeds from the calibration, queues PTP/CP commands (polling alarms every
-8 commands, so an alarm stops the queueing at once), waits on queue indices while polling
+8 commands, so an alarm stops the queueing within 8), waits on queue indices while polling
 alarms, records progress in the journal, and on Ctrl-C, an alarm or a stop request
 force-stops the arm and lifts the pen.
 

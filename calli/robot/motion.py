@@ -247,8 +247,8 @@ def check_on_page(drawing: Drawing, calibration: Calibration) -> None:
     }
     sides = [f"{v:.1f} mm past the {k} edge" for k, v in over.items() if v > PAGE_SLACK_MM]
     if sides:
-        x0, y0 = xy.min(axis=0) - half.max()
-        x1, y1 = xy.max(axis=0) + half.max()
+        x0, y0 = (xy - half[:, None]).min(axis=0)
+        x1, y1 = (xy + half[:, None]).max(axis=0)
         raise InputError(
             f"the drawing leaves the {w:g}×{h:g} mm page: {', '.join(sides)} (ink spans "
             f"x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f} mm); move it with --at or shrink it "
