@@ -5,7 +5,8 @@ every curve as a polyline sampled every 0.1 mm) and one written by hand with cub
 curves, a filled shape and a ``<text>``. For each it prints what the old reader sent (a point
 every 0.5 mm along every path) and what calli sends now (curves flattened to
 ``FLATTEN_TOL_MM``, straight runs merged), the largest distance of the drawn polyline from the
-true path, the link time at 250 commands/s, and the arm's motion time from the plan.
+true path, the link time at 250 commands/s, and the arm's motion time from the plan. Then it
+writes each SVG through the emulator over a pty paced at 115200 baud and times the link.
 
     python bench/robot_svg.py
 """
@@ -103,6 +104,25 @@ def max_deviation(dense: np.ndarray, poly: np.ndarray) -> float:
     return worst
 
 
+def write_s(plan) -> float:
+    """Seconds to write ``plan`` through the emulator over a pty paced at 115200 baud."""
+    import time
+
+    from calli.robot.client import DobotClient, open_port
+    from calli.robot.emulator import DobotEmulator
+    from calli.robot.execute import execute
+
+    emu = DobotEmulator(baud=115200, paper_z_mm=plan.touch_mm)
+    port = emu.start()
+    try:
+        with DobotClient(open_port(port, 115200)) as client:
+            start = time.perf_counter()
+            execute(plan, client)
+            return time.perf_counter() - start
+    finally:
+        emu.stop()
+
+
 def report(name: str, path: Path) -> None:
     from calli.calibrate import make_calibration
     from calli.plan import FLATTEN_TOL_MM, load_drawing
@@ -120,9 +140,11 @@ def report(name: str, path: Path) -> None:
     )  # fmt: skip
     plan = plan_motion(d, cal)
     assert plan.summary().commands == cmds_after
+    written = write_s(plan)
     print(
         f"| {name} | {len(after)} | {d.length_mm():.0f} | {cmds_before} | {cmds_after} | "
-        f"{cmds_before / 250:.1f} → {cmds_after / 250:.1f} | {plan.estimate_s():.0f} | "
+        f"{cmds_before / 250:.1f} → {cmds_after / 250:.1f} | {written:.1f} | "
+        f"{plan.estimate_s():.0f} | "
         f"{dev:.3f} (tol {FLATTEN_TOL_MM}) | {'; '.join(d.notes) or '-'} |"
     )
 
@@ -136,10 +158,10 @@ def main() -> None:
         hand.write_text(HAND_SVG)
         made = Path(tmp) / "vpype.svg"
         print(
-            "| SVG | paths | mm | commands before | after | link s @250/s | motion s "
-            "| max deviation mm | notes |"
+            "| SVG | paths | mm | commands before | after | link s @250/s | written over pty s "
+            "| motion s | max deviation mm | notes |"
         )
-        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         if vpype_svg(made):
             report("vpype text + circle + rect (A6)", made)
         report("hand: cubic, quadratic, arcs, fill, text", hand)
