@@ -381,3 +381,17 @@ def test_an_alarm_aborts_and_lifts_instead_of_waiting(glyph_plan) -> None:
         execute(glyph_plan, DobotClient(emu.serial()), wait_timeout_s=5.0)
     assert 0x11 in e.value.codes and isinstance(e.value, CalliError)
     assert emu.pose.z_mm == pytest.approx(glyph_plan.pen_up_mm)
+
+
+def test_the_emulator_drawing_on_the_page_matches_the_preview(glyph_plan) -> None:
+    """What the emulated pen drew, mapped back onto the page (as `calli emulate --preview -c`
+    shows it), is the plan's own preview: same pixel grid, no half-pixel shift."""
+    from calli.robot.motion import draw_on_page, plan_runs
+
+    emu = DobotEmulator()
+    execute(glyph_plan, DobotClient(emu.serial()))
+    page = plan_runs([], calibration())
+    drawn = draw_on_page(page, [list(t) for t in emu.touches]) < 128
+    planned = draw_on_page(glyph_plan, [s.points_mm[:, :3] for s in glyph_plan.strokes]) < 128
+    assert drawn.shape == (320, 320) and drawn.sum() > 1000
+    assert iou(drawn, planned) > 0.995

@@ -224,6 +224,8 @@ def emulate(
 ) -> None:
     """Run a Dobot Magician emulator on a pseudo-terminal; prints its port, runs until Ctrl-C.
 
+    With --calibration the preview shows the page as it reads; without, the robot's top view.
+
     [dim]calli emulate --preview drawn.png   # then: calli write FILE --port <printed port>[/dim]
     """
     with handled():
@@ -252,14 +254,16 @@ def emulate(
         finally:
             emu.stop()
         if preview:
-            kw = {}
-            if cal is not None:
-                from calli.robot.motion import width_from_z
-
-                kw["width_mm"] = lambda z: width_from_z(cal.width_to_z, z)
             from calli.robot.emulator import png_bytes
 
-            write_atomic(preview, png_bytes(emu.render_png(None, **kw)))
+            if cal is not None:  # on the page, as it reads (widths from z)
+                from calli.robot.motion import draw_on_page, plan_runs
+
+                page = plan_runs([], cal)  # an empty plan: the page and its width→z
+                image = draw_on_page(page, [list(t) for t in emu.touches])
+            else:  # the robot's top view
+                image = emu.render_png(None)
+            write_atomic(preview, png_bytes(image))
             log(f"wrote {preview} ({len(emu.touches)} pen-down runs)")
 
 
