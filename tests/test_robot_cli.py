@@ -211,3 +211,22 @@ def test_emulate_prints_port(tmp_path):
     res = run("emulate", "--seconds", "0.2", "--preview", tmp_path / "e.png")
     assert res.exit_code == 0, res.output
     assert res.stdout.strip().startswith("/dev/")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["write", "{t}", "--dry-run", "-c", "{c}", "--size", "abc"],
+        ["write", "{t}", "--dry-run", "-c", "{c}", "--size", "1e300mm"],
+        ["write", "{t}", "--dry-run", "-c", "{c}", "--at", "x,y"],
+        ["calibrate", "ladder", "--dry-run", "--at", "1;2"],
+        ["calibrate", "page", "-o", "x.json", "--width", "eighty", "--origin", "1,2"],
+        ["compose", "--font", "f.ttf", "--text", "永", "--page", "80xmm"],
+        ["compose", "--font", "f.ttf", "--text", "永", "--page", "80x80", "--margin", "-1mm"],
+    ],
+)
+def test_bad_option_values_are_usage_errors(args, trajectory_example, calibration_example):
+    args = [a.format(t=trajectory_example, c=calibration_example) for a in args]
+    res = run(*args)
+    assert res.exit_code == 2, res.output
+    assert "internal error" not in res.output and "Invalid value" in res.output

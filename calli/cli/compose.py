@@ -57,6 +57,11 @@ def compose(
     [dim]calli compose --font gkai00mp.ttf --text 永字八法 --page 100x100mm -o page.json[/dim]
     [dim]calli refine page.json -t fude | calli write - -p PORT -c cal.json[/dim]
     """
+    # Usage errors (exit 2) before any work: click reports a BadParameter raised here.
+    page_mm = parse_page_mm(page) if page is not None else None
+    glyph_mm = _length(glyph_size)
+    gaps = [_gap(v, w) for v, w in ((spacing, "--spacing"), (line_spacing, "--line-spacing"))]
+    margin_mm = _gap(margin, "--margin")
     with handled():
         from calli import formats
         from calli.compose import Layout
@@ -64,19 +69,17 @@ def compose(
         from calli.errors import InputError
         from calli.io import write_atomic
 
-        if page is not None:
-            page_mm = parse_page_mm(page)
-        else:
+        if page_mm is None:
             cal = _load_calibration(calibration, required=False)
             if cal is None:
                 raise InputError("give --page WxH (e.g. 210x297mm) or --calibration CAL.json")
             page_mm = (cal.page_width_mm, cal.page_height_mm)
         spec = Layout(
             page_mm=page_mm,
-            glyph_mm=_length(glyph_size),
-            spacing_mm=_gap(spacing, "--spacing"),
-            line_mm=_gap(line_spacing, "--line-spacing"),
-            margin_mm=_gap(margin, "--margin"),
+            glyph_mm=glyph_mm,
+            spacing_mm=gaps[0],
+            line_mm=gaps[1],
+            margin_mm=margin_mm,
             direction=layout,
         )
         from rich.progress import TextColumn

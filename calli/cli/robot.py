@@ -73,6 +73,9 @@ def write(
     [dim]calli write yong-brush.json --port /dev/ttyUSB0 --calibration cal.json --size 60mm[/dim]
     [dim]calli write page-fude.json -p /dev/ttyUSB0 -c cal.json   # a page from calli compose[/dim]
     """
+    # Usage errors (exit 2) before any work: click reports a BadParameter raised here.
+    size_mm = parse_length_mm(size) if size else None
+    at_mm = parse_xy(at) or (0.0, 0.0)
     with handled():
         from calli.io import write_atomic
         from calli.plan import load_drawing
@@ -80,8 +83,7 @@ def write(
         if resume and restart:
             raise fail("give --resume or --restart, not both", 2)
         cal = _load_calibration(calibration, required=gcode is None)
-        size_mm = parse_length_mm(size) if size else None
-        drawing = load_drawing(source, size_mm=size_mm, at_mm=parse_xy(at) or (0.0, 0.0))
+        drawing = load_drawing(source, size_mm=size_mm, at_mm=at_mm)
         for note in drawing.notes:
             log(f"{source}: {note}")
         if gcode is not None:
@@ -292,6 +294,7 @@ def calibrate_ladder(
     baud: Baud = 115200,
 ) -> None:
     """(a) Draw lines at stepped z heights; measure their widths into the CSV it writes."""
+    first = parse_xy(at) or (5.0, 5.0)  # usage errors: exit 2, before any work
     with handled():
         from calli import calibrate as C
         from calli.io import write_atomic
@@ -299,7 +302,7 @@ def calibrate_ladder(
         cal = _load_calibration(calibration, required=False)
         touch = cal.touch_mm if cal else 0.0
         levels = C.ladder_levels(touch, depth, steps)
-        plan = C.ladder_plan(cal, levels, line, spacing, at_mm=parse_xy(at) or (5.0, 5.0))
+        plan = C.ladder_plan(cal, levels, line, spacing, at_mm=first)
         typer.echo(plan.summary().text())
         if not dry_run:
             if port is None:
@@ -383,13 +386,14 @@ def calibrate_page(
     baud: Baud = 115200,
 ) -> None:
     """(c) Place the page from entered coordinates or by jogging to two corners; check reach."""
+    w_mm, h_mm = parse_length_mm(width), parse_length_mm(height)  # usage errors: exit 2
+    entered = parse_xy(origin, "--origin") if origin else None
     with handled():
         from dataclasses import replace
 
         from calli import calibrate as C
         from calli.errors import InputError
 
-        w_mm, h_mm = parse_length_mm(width), parse_length_mm(height)
         z_touch = touch
         if jog:
             if port is None:
@@ -404,7 +408,7 @@ def calibrate_page(
             affine = C.page_from_corners(a[:2], b[:2], w_mm, h_mm)
             z_touch = (a[2] + b[2]) / 2 if z_touch is None else z_touch
         elif origin:
-            affine = C.page_from_entry(parse_xy(origin, "--origin"), angle)
+            affine = C.page_from_entry(entered, angle)
         else:
             raise InputError("give --origin X,Y (and --angle) or --jog --port PORT")
         base = _load_calibration(calibration, required=False)
