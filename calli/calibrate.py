@@ -31,20 +31,24 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calli.errors import InputError, UnreachableError
-from calli.formats import Calibration, WidthToZ
-from calli.formats import Workspace as Limits
+from calli.formats import Calibration, Limits, WidthToZ
 from calli.robot.workspace import MAGICIAN, Workspace
 
 if TYPE_CHECKING:
     from calli.robot.client import DobotClient
-    from calli.robot.write import MotionPlan
+    from calli.robot.motion import MotionPlan
 
 Affine = tuple[tuple[float, float, float], tuple[float, float, float]]
 MeasurementList = list[tuple[float, float]]  # (z_mm, width_mm)
 
 #: A page straight in front of the arm, its top edge 290 mm out, centred on the x axis:
 #: page +x runs along robot −y and page +y (down the page) toward the base.
-DEFAULT_PAGE: Affine = ((0.0, -1.0, 290.0), (-1.0, 0.0, 40.0))
+#: The page upright for a person facing the robot across the table: its top edge nearest the
+#: base, page +x along robot +y (the person's right), page +y (down the page) along robot +x,
+#: top-left corner at robot (210, −40). ``calibrate page --angle 90`` (the default) gives it.
+DEFAULT_PAGE: Affine = ((0.0, 1.0, 210.0), (1.0, 0.0, -40.0))
+#: The same page upright for someone behind the robot (``--angle -90 --origin 290,40``).
+BEHIND_PAGE: Affine = ((0.0, -1.0, 290.0), (-1.0, 0.0, 40.0))
 MAX_KNOTS = 8
 
 
@@ -71,7 +75,7 @@ def ladder_plan(
     down the page from ``at_mm``, with the pen lifted between them. Without a calibration,
     :func:`make_calibration`'s defaults place the page. The z levels are used as given (they
     are what is being measured), but every point is still checked against the workspace."""
-    from calli.robot.write import plan_runs
+    from calli.robot.motion import plan_runs
 
     cal = calibration or make_calibration(check=False)
     if not z_levels_mm:
@@ -359,10 +363,10 @@ def check_page(calibration: Calibration, workspace: Workspace | None = None, gri
     points over it, each at the pen-up, touch and deepest (fully pressed) heights, against the
     calibration's limits and the arm's kinematics. Raises :class:`UnreachableError` naming
     the first bad point."""
-    from calli.robot.write import point_problem
+    from calli.robot.motion import point_problem
 
     ws = workspace or MAGICIAN
-    lim = calibration.workspace
+    lim = calibration.limits
     limits = (lim.r_min_mm, lim.r_max_mm, lim.z_min_mm, lim.z_max_mm)
     deepest = min(min(z for _, z in calibration.width_to_z.knots), calibration.touch_mm)
     heights = [("pen-up", calibration.pen_up_mm), ("touch", calibration.touch_mm)]
@@ -427,7 +431,7 @@ def make_calibration(
         width_to_z=wz,
         speed_mm_s=float(speed_mm_s),
         accel_mm_s2=float(accel_mm_s2),
-        workspace=limits or Limits(),
+        limits=limits or Limits(),
         tool=tool,
         created=created or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         measurements=tuple((float(z), float(w)) for z, w in measurements),
@@ -441,12 +445,28 @@ def make_calibration(
 def with_fit(
     calibration: Calibration, fit: WidthToZ, measurements: Sequence[tuple[float, float]]
 ) -> Calibration:
-    """The calibration with a new width→z map and the measurements it was fitted to."""
+    """The calibration with a new width→z map and the measurements it was fitted to. Touch
+    and pen-up follow the fit (:func:`touch_from_fit`): the touch height is where the fit
+    draws its narrowest measured line, and pen-up keeps its clearance above it, so a fit near
+    z −40 mm never leaves touch at 0 and the pen 60 mm up."""
+    touch = touch_from_fit(fit)
+    clearance = max(calibration.pen_up_mm - calibration.touch_mm, MIN_CLEARANCE_MM)
     return replace(
         calibration,
         width_to_z=fit,
         measurements=tuple((float(z), float(w)) for z, w in measurements),
+        touch_mm=touch,
+        pen_up_mm=touch + clearance,
     )
+
+
+#: The least pen-up clearance above the touch height a fit leaves (mm).
+MIN_CLEARANCE_MM = 10.0
+
+
+def touch_from_fit(fit: WidthToZ) -> float:
+    """The z (mm) at which the fit draws its narrowest measured line: where the pen touches."""
+    return round(float(fit.z_mm(fit.domain_mm[0])), 3)
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> None:

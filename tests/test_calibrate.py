@@ -7,6 +7,7 @@ import pytest
 
 from calli import formats
 from calli.calibrate import (
+    BEHIND_PAGE,
     DEFAULT_PAGE,
     check_page,
     fit_width_to_z,
@@ -26,7 +27,7 @@ from calli.errors import InputError, UnreachableError
 from calli.robot.client import DobotClient
 from calli.robot.emulator import DobotEmulator
 from calli.robot.execute import execute
-from calli.robot.write import width_from_z
+from calli.robot.motion import width_from_z
 
 
 def write_csv(tmp_path, text: str, name: str = "m.csv"):
@@ -54,7 +55,10 @@ def test_ladder_draws_one_line_per_level_with_the_pen_lifted_between() -> None:
 
 
 def test_ladder_points_are_checked() -> None:
+    behind = make_calibration(page_to_robot=BEHIND_PAGE)  # the page's top edge far out
     with pytest.raises(UnreachableError, match=r"^stroke 3, .*below the z limit"):
+        ladder_plan(behind, [0.0, -50.0, -95.0])
+    with pytest.raises(UnreachableError, match=r"^stroke 2, .*joint J3"):  # near the base
         ladder_plan(None, [0.0, -50.0, -95.0])
     with pytest.raises(InputError, match="does not fit"):
         ladder_plan(None, ladder_levels(0.0, 6.0, 30), spacing_mm=4)
@@ -167,7 +171,8 @@ def test_plot_and_calibration_file(tmp_path) -> None:
 
 def test_page_from_entry_and_from_corners_agree() -> None:
     entered = page_from_entry((290.0, 40.0), -90.0)
-    assert entered == DEFAULT_PAGE
+    assert entered == BEHIND_PAGE
+    assert page_from_entry((210.0, -40.0), 90.0) == DEFAULT_PAGE
     jogged = page_from_corners((290.0, 40.0), (290.0, -40.0), 80.0, 80.0)
     assert jogged == entered
     cal = make_calibration(page_to_robot=page_from_entry((250.0, 0.0), 0.0), check=False)
@@ -196,3 +201,15 @@ def test_a_page_partly_out_of_reach_is_refused_naming_the_corner() -> None:
 def test_jog_corner_reads_the_pose() -> None:
     emu = DobotEmulator()
     assert jog_corner(DobotClient(emu.serial())) == (200.0, 0.0, 50.0)  # the emulator's home
+
+
+def test_fit_moves_touch_and_pen_up_to_where_the_fit_draws() -> None:
+    """A ladder measured near z −40 mm: touch and pen-up follow it, clearance kept."""
+    from calli.calibrate import fit_width_to_z, make_calibration, touch_from_fit, with_fit
+
+    m = [(-38.0, 0.0), (-39.0, 0.8), (-40.0, 1.9), (-41.0, 3.1), (-42.0, 4.0)]
+    fit, _ = fit_width_to_z(m, "linear")
+    base = make_calibration(check=False)
+    cal = with_fit(base, fit, m)
+    assert -39.5 < cal.touch_mm == touch_from_fit(fit) < -38.0
+    assert cal.pen_up_mm - cal.touch_mm == base.pen_up_mm - base.touch_mm

@@ -34,7 +34,7 @@ def test_inference_config_round_trips_and_refuses_strangers():
     assert InferenceConfig.from_dict(ic.to_dict()) == ic
     with pytest.raises(ModelError, match="v2"):
         InferenceConfig.from_dict({**ic.to_dict(), "version": 2})
-    with pytest.raises(ModelError, match="unknown keys"):
+    with pytest.raises(ModelError, match="unknown settings snap_axis"):
         InferenceConfig.from_dict({**ic.to_dict(), "snap_axis": False})
 
 

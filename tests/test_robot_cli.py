@@ -64,17 +64,48 @@ def test_write_over_pty(tmp_path, emulator, trajectory_example, calibration_exam
     assert json.loads((tmp_path / "j.json").read_text())["completed"] == [0, 1, 2, 3, 4]
 
 
-def test_out_of_reach_refused_before_motion(
-    tmp_path, emulator, trajectory_example, calibration_example
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--size", "400mm"], "287.2 mm past the right edge"),
+        (["--size", "100mm", "--at", "5,5"], "past the right edge"),
+        (["--size", "40mm", "--at", "-20,0"], "past the left edge"),
+        (["--size", "40mm", "--at", "0,60"], "past the bottom edge"),
+    ],
+)
+def test_off_page_refused_before_motion(
+    tmp_path, emulator, trajectory_example, calibration_example, args, needle
 ):
     emu, port = emulator
-    res = run(
-        "write", trajectory_example, "-c", calibration_example, "--size", "400mm", "--port", port
-    )
+    res = run("write", trajectory_example, "-c", calibration_example, *args, "--port", port)
     assert res.exit_code == 1
     err = res.stderr.strip()
-    assert err.startswith("calli: error: stroke ") and "\n" not in err
-    assert emu.touches == [] and emu.current_index == 0  # nothing moved
+    assert (
+        err.startswith("calli: error: the drawing leaves the 80×80 mm page: ") and "\n" not in err
+    )
+    assert needle in err and "--at" in err
+    assert emu.commands_received == 0 and emu.touches == []  # not a byte, nothing moved
+
+
+def test_out_of_reach_refused_before_motion(tmp_path, emulator, trajectory_example):
+    from calli import formats
+    from calli.calibrate import make_calibration
+
+    emu, port = emulator
+    # a page that reaches past the arm: on the page, but not all of it reachable
+    cal = make_calibration(
+        page_width_mm=400.0,
+        page_height_mm=400.0,
+        page_to_robot=((0, -1, 200), (-1, 0, 60)),
+        check=False,
+    )
+    path = tmp_path / "far.json"
+    path.write_text(formats.dumps(cal))
+    res = run("write", trajectory_example, "-c", path, "--size", "380mm", "--port", port)
+    assert res.exit_code == 1
+    err = res.stderr.strip()
+    assert "stroke " in err and "out of reach" in err and "\n" not in err
+    assert emu.commands_received == 0 and emu.touches == []  # nothing moved
 
 
 def test_missing_port_and_calibration(trajectory_example, calibration_example):
@@ -86,12 +117,46 @@ def test_missing_port_and_calibration(trajectory_example, calibration_example):
     assert res.exit_code == 1 and "--port" in res.stderr
 
 
-def test_write_gcode_uses_calibration(tmp_path, strokes_example, calibration_example):
+def test_write_gcode_z_comes_from_the_plotter(tmp_path, strokes_example, calibration_example):
     out = tmp_path / "a.gcode"
     res = run("write", strokes_example, "-c", calibration_example, "--size", "60mm", "--gcode", out)
     assert res.exit_code == 0, res.output
     g = out.read_text()
-    assert g.count("; stroke ") == 5 and "G0 Z20.000" in g
+    assert g.count("; stroke ") == 5 and "G0 Z5.000" in g and "G1 Z0.000" in g
+    cal = F.load(calibration_example)
+    assert f"Z{cal.touch_mm:.3f}" not in g and f"Z{cal.pen_up_mm:.3f}" not in g
+    res = run("write", strokes_example, "--plotter", "grbl-servo", "--gcode", out)
+    assert res.exit_code == 0 and "M3 S1000" in out.read_text()
+    res = run("write", strokes_example, "-c", calibration_example, "--size", "90mm", "--gcode", out)
+    assert res.exit_code == 1 and "leaves the 80×80 mm page" in res.stderr
+
+
+def test_an_interrupted_run_names_resume_and_refuses_a_silent_redraw(
+    tmp_path, trajectory_example, calibration_example
+):
+    emu = DobotEmulator(paper_z_mm=0.0)
+    port = emu.start()
+    args = ["write", trajectory_example, "-c", calibration_example, "--size", "60mm"]
+    args += ["--journal", tmp_path / "j.json", "--port", port]
+    try:
+        emu.set_faults(type(emu.faults)(disconnect_after=60))
+        res = run(*args)
+        assert res.exit_code == 1
+        err = res.stderr.strip().splitlines()[-1]  # (above it: the progress bars)
+        assert err.startswith("calli: error: lost the serial connection") and "--resume" in err
+        port = emu.reconnect()
+        args[-1] = port
+        res = run(*args)  # forgetting --resume: refused, nothing sent
+        assert res.exit_code == 1 and "--resume" in res.stderr and "--restart" in res.stderr
+        received = emu.commands_received
+        assert run(*args, "--resume", "--restart").exit_code == 2
+        res = run(*args, "--resume")
+        assert res.exit_code == 0, res.output
+        assert "already done" in res.stderr and emu.commands_received > received
+        res = run(*args)  # the journal is complete: a new run needs no flag
+        assert res.exit_code == 0, res.output
+    finally:
+        emu.stop()
 
 
 def test_calibrate_fit_and_page(tmp_path, calibration_example):
@@ -146,3 +211,22 @@ def test_emulate_prints_port(tmp_path):
     res = run("emulate", "--seconds", "0.2", "--preview", tmp_path / "e.png")
     assert res.exit_code == 0, res.output
     assert res.stdout.strip().startswith("/dev/")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["write", "{t}", "--dry-run", "-c", "{c}", "--size", "abc"],
+        ["write", "{t}", "--dry-run", "-c", "{c}", "--size", "1e300mm"],
+        ["write", "{t}", "--dry-run", "-c", "{c}", "--at", "x,y"],
+        ["calibrate", "ladder", "--dry-run", "--at", "1;2"],
+        ["calibrate", "page", "-o", "x.json", "--width", "eighty", "--origin", "1,2"],
+        ["compose", "--font", "f.ttf", "--text", "永", "--page", "80xmm"],
+        ["compose", "--font", "f.ttf", "--text", "永", "--page", "80x80", "--margin", "-1mm"],
+    ],
+)
+def test_bad_option_values_are_usage_errors(args, trajectory_example, calibration_example):
+    args = [a.format(t=trajectory_example, c=calibration_example) for a in args]
+    res = run(*args)
+    assert res.exit_code == 2, res.output
+    assert "internal error" not in res.output and "Invalid value" in res.output

@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 
+
 def _flags_show_no_type() -> None:
     """typer's help prints ``<bool>`` beside every flag (``--help`` too): a flag takes no value,
     so its type column stays empty."""

@@ -63,14 +63,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import cv2
 import gymnasium as gym
 import numpy as np
 
-from calli.formats import Strokes, decode_glyph
-from calli.geometry import resample_polyline, sample_stroke
+from calli.formats import Strokes
+from calli.refine.glyphs import (
+    Glyph,
+    bilinear,
+    directions,
+    synthetic_glyphs,
+)
 from calli.utensils import Utensil, get_tool, wrap_deg
 
 ENV_ID = "calli/CalliEnv-v0"
@@ -92,108 +96,6 @@ def action_dim(tool: str | Utensil) -> int:
 def r_cap_px(tool: Utensil, canvas_w: float) -> float:
     """The largest contour distance the tool can fill: its size cap (marker: half its length)."""
     return tool.cap_px(canvas_w)
-
-
-def stroke_points(strokes: Strokes, step_px: float, extend: int = 1) -> list[np.ndarray]:
-    """Points P_i (N, 2) of each coarse stroke, ``step_px`` apart, with ``extend`` points
-    extrapolated past each end: skeleton-like strokes stop short of the ink's ends, and the
-    agent can only reach as far as an offset from a point."""
-    out = []
-    for st in strokes.strokes:
-        xy = resample_polyline(sample_stroke(st, step_px=1.0)[:, :2], step_px)
-        if len(xy) == 1:
-            xy = np.vstack([xy, xy + [0.5, 0.0]])
-        for _ in range(extend):
-            d0, d1 = xy[0] - xy[1], xy[-1] - xy[-2]
-            n0, n1 = np.hypot(*d0), np.hypot(*d1)
-            head = xy[0] + d0 / max(n0, 1e-6) * step_px
-            tail = xy[-1] + d1 / max(n1, 1e-6) * step_px
-            xy = np.vstack([head, xy, tail])
-        out.append(xy)
-    return out
-
-
-def directions(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit directions (N, 2) from P_{i-1} to P_{i+1}, and the signed curvature (N,):
-    sin(turn / 2), positive when the stroke turns toward the across-offset axis (−v_y, v_x),
-    0 at the ends."""
-    d = np.gradient(xy, axis=0)
-    v = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-    rho = np.zeros(len(xy))
-    if len(xy) > 2:
-        a, b = xy[1:-1] - xy[:-2], xy[2:] - xy[1:-1]
-        cos = (a * b).sum(1) / np.maximum(
-            np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9
-        )
-        side = np.sign(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])  # b · (−a_y, a_x)
-        rho[1:-1] = side * np.sqrt(np.clip((1 - cos) / 2, 0, 1))
-    return v, rho
-
-
-@dataclass
-class Glyph:
-    """A glyph prepared once for many episodes: mask, contour distance, points, territories."""
-
-    mask: np.ndarray  # (H, W) bool, True = ink
-    dist: np.ndarray  # (H, W) float32, px to the nearest background pixel
-    points: list[np.ndarray]  # per stroke (N, 2) px
-    territory: np.ndarray  # (H, W) int16: index of the nearest stroke on ink, -1 elsewhere
-    canvas_w: int
-    # per (tool, max_offset): the zero-action ink of every stroke, for scope="glyph" (see CalliEnv)
-    context: dict = field(default_factory=dict, repr=False)
-
-    @classmethod
-    def from_strokes(cls, strokes: Strokes, step_px: float | None = None, extend: int = 1) -> Glyph:
-        if strokes.glyph_png is None:
-            raise ValueError("the strokes carry no glyph image; refinement needs the glyph")
-        mask = decode_glyph(strokes.glyph_png)
-        w = strokes.canvas.width_px
-        if mask.shape != (strokes.canvas.height_px, w):
-            mask = (
-                cv2.resize(
-                    mask.astype(np.uint8),
-                    (w, strokes.canvas.height_px),
-                    interpolation=cv2.INTER_NEAREST,
-                )
-                > 0
-            )
-        step = step_px if step_px is not None else 4.0 * w / 256
-        pts = stroke_points(strokes, step, extend)
-        return cls(mask, contour_distance(mask), pts, territories(mask, pts), w)
-
-
-def contour_distance(mask: np.ndarray) -> np.ndarray:
-    return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
-
-
-def territories(mask: np.ndarray, points: Sequence[np.ndarray]) -> np.ndarray:
-    """Each ink pixel's nearest coarse stroke (by its centreline), -1 off the ink."""
-    h, w = mask.shape
-    lab = np.zeros((h, w), np.int32)
-    for k in range(len(points) - 1, -1, -1):
-        p = np.round(points[k] * _ONE).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(lab, [p], False, k + 1, 1, cv2.LINE_8, _SHIFT)
-    out = np.full((h, w), -1, np.int16)
-    if lab.max() == 0:
-        return out
-    _, labels = cv2.distanceTransformWithLabels(
-        (lab == 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
-    )
-    zero = lab == 0
-    owner = np.zeros(labels.max() + 1, np.int32)
-    owner[labels[~zero]] = lab[~zero]  # label id of each centreline pixel → its stroke
-    out[mask] = owner[labels[mask]] - 1
-    return out
-
-
-def _bilinear(img: np.ndarray, x: float, y: float) -> float:
-    h, w = img.shape
-    x, y = min(max(x, 0.0), w - 1.001), min(max(y, 0.0), h - 1.001)
-    x0, y0 = int(x), int(y)
-    fx, fy = x - x0, y - y0
-    a = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    b = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
-    return float(a * (1 - fy) + b * fy)
 
 
 class CalliEnv(gym.Env):
@@ -289,7 +191,7 @@ class CalliEnv(gym.Env):
         self.i = 0
         self.prev_poly: np.ndarray | None = None
         self.prev_act = np.zeros(self.action_space.shape, np.float32)
-        self.r = min(_bilinear(g.dist, *self.P[0]), self.cap)
+        self.r = min(bilinear(g.dist, *self.P[0]), self.cap)
         self.theta = float(
             self.tool.initial_theta(math.degrees(math.atan2(self.V[0, 1], self.V[0, 0])))
         )
@@ -334,7 +236,7 @@ class CalliEnv(gym.Env):
         p, v = self.P[self.i], self.V[self.i]
         nrm = np.array([-v[1], v[0]])
         pos = p + self.off_px * (a[0] * v + a[1] * nrm)
-        r = min(_bilinear(self.g.dist, pos[0], pos[1]), self.cap)
+        r = min(bilinear(self.g.dist, pos[0], pos[1]), self.cap)
         if self.i == 0:
             motion = math.degrees(math.atan2(v[1], v[0]))
         else:
@@ -428,7 +330,7 @@ class CalliEnv(gym.Env):
         """
         self._start(self.glyphs[glyph], stroke)
         for x, y, size, theta in np.asarray(poses, float):
-            r = min(_bilinear(self.g.dist, x, y), self.cap)
+            r = min(bilinear(self.g.dist, x, y), self.cap)
             self._stamp(x, y, size, theta, r, shape=False)
         return self.iou
 
@@ -472,48 +374,10 @@ class CalliEnv(gym.Env):
         return (slice(by0, by1), slice(bx0, bx1)), buf
 
 
+gym.register(id=ENV_ID, entry_point="calli.refine.env:CalliEnv")
+
+
 def _downsample(m4: np.ndarray) -> np.ndarray:
     """Whole pixels at least half covered by a 4× mask (0/255): calli.render.ink > 0.5."""
     h, w = m4.shape[0] // _SS, m4.shape[1] // _SS
     return cv2.resize(m4, (w, h), interpolation=cv2.INTER_AREA) >= 128
-
-
-def synthetic_glyphs(n: int, seed: int = 0, size: int = 256) -> list[Strokes]:
-    """Random glyphs with imperfect coarse strokes, for tests and development.
-
-    The glyph is 1–4 random Bézier strokes rendered with their widths; the coarse strokes are
-    the same centrelines jittered, shortened at both ends by about half a width (as a skeleton
-    is) and occasionally broken in two (a false break).
-    """
-    from calli.formats import Canvas, Provenance, Segment, Stroke, encode_glyph
-    from calli.render import ink
-
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        true, coarse = [], []
-        for _ in range(int(rng.integers(1, 5))):
-            p0 = rng.uniform(0.2, 0.8, 2) * size
-            p2 = np.clip(p0 + rng.normal(0, 0.3, 2) * size, 0.1 * size, 0.9 * size)
-            p1 = (p0 + p2) / 2 + rng.normal(0, 0.08, 2) * size
-            w0, w1 = rng.uniform(0.03, 0.09, 2) * size
-            true.append(Stroke((Segment(tuple(p0), tuple(p1), tuple(p2), w0, w1),)))
-            xy = resample_polyline(sample_stroke(true[-1], 1.0), 1.0)
-            cut = max(1, int(min(w0, w1) / 2))
-            xy = xy[cut:-cut] if len(xy) > 2 * cut + 4 else xy
-            xy[:, :2] += rng.normal(0, 1.5, 2)
-            xy[:, 2] *= rng.uniform(0.7, 1.3)
-            parts = [xy]
-            if len(xy) > 40 and rng.random() < 0.25:
-                c = int(rng.integers(15, len(xy) - 15))
-                parts = [xy[: c - 3], xy[c + 3 :]]
-            from calli.geometry import polyline_to_stroke
-
-            coarse += [polyline_to_stroke(q[:, :2], q[:, 2], tol_px=1.0) for q in parts]
-        canvas = Canvas(size, size)
-        mask = ink(Strokes(canvas, tuple(true))) > 0.5
-        out.append(Strokes(canvas, tuple(coarse), encode_glyph(mask), Provenance("synthetic")))
-    return out
-
-
-gym.register(id=ENV_ID, entry_point="calli.refine.env:CalliEnv")

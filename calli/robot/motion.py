@@ -22,7 +22,7 @@ import hashlib
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -52,6 +52,7 @@ class StrokeMotion:
     points_mm: np.ndarray  # (N, 4) x_mm, y_mm, z_mm, r_deg of the pen-down run
     lift_mm: Point4  # pen-up above the last point
     turns_r: bool  # r changes along the run: sent as PTP moves, since CP carries no r
+    glyph: int | None = None  # on a page: the glyph the stroke belongs to
 
     @property
     def length_mm(self) -> float:
@@ -96,6 +97,7 @@ class MotionPlan:
     tool: str | None = None
     workspace: Workspace = field(default=MAGICIAN, repr=False)
     limits: tuple[float, float, float, float] = (80.0, 320.0, -90.0, 150.0)  # r, r, z, z
+    glyph_chars: tuple[str | None, ...] = ()  # on a page: each glyph's character
 
     def checksum(self) -> str:
         """SHA-256 of what the arm would do: the journal refuses to resume another plan."""
@@ -188,8 +190,11 @@ def plan_motion(
     something the wrist sets). ``r_offset_deg`` is r when the marker's long side lies along the
     page's +x axis. ``max_dz_per_mm`` bounds how fast z changes per mm travelled; the limiter
     only ever raises z, so it can lighten a stroke but never press harder than asked.
-    Raises :class:`UnreachableError` naming the first stroke and point the arm cannot reach.
+    Raises :class:`InputError` naming the page and by how much when the ink (widths
+    included) leaves the calibrated page, and :class:`UnreachableError` naming the first
+    stroke and point the arm cannot reach.
     """
+    check_on_page(drawing, calibration)
     wz = calibration.width_to_z
     if calibration.pen_up_mm <= calibration.touch_mm:
         raise InputError(
@@ -211,13 +216,44 @@ def plan_motion(
             else np.full(len(xy), float(r_offset_deg))
         )
         runs.append(np.column_stack([xy, z, r]))
-    return plan_runs(
+    plan = plan_runs(
         runs,
         calibration,
         workspace=workspace,
         source=drawing.source,
         tool=drawing.tool,
+        glyph_of=drawing.glyph_of,
     )
+    return replace(plan, glyph_chars=drawing.glyph_chars)
+
+
+#: Ink may overhang the page edge by this much (mm) before a drawing is refused.
+PAGE_SLACK_MM = 0.05
+
+
+def check_on_page(drawing: Drawing, calibration: Calibration) -> None:
+    """Refuse a drawing whose ink leaves the calibrated page, naming the page and by how much
+    on each side, before anything is planned or sent."""
+    if not drawing.strokes:
+        return
+    xy = np.concatenate([s.xy_mm for s in drawing.strokes])
+    half = np.concatenate([np.asarray(s.width_mm, float) / 2.0 for s in drawing.strokes])
+    w, h = calibration.page_width_mm, calibration.page_height_mm
+    over = {
+        "left": float(np.max(half - xy[:, 0])),
+        "right": float(np.max(xy[:, 0] + half - w)),
+        "top": float(np.max(half - xy[:, 1])),
+        "bottom": float(np.max(xy[:, 1] + half - h)),
+    }
+    sides = [f"{v:.1f} mm past the {k} edge" for k, v in over.items() if v > PAGE_SLACK_MM]
+    if sides:
+        x0, y0 = (xy - half[:, None]).min(axis=0)
+        x1, y1 = (xy + half[:, None]).max(axis=0)
+        raise InputError(
+            f"the drawing leaves the {w:g}×{h:g} mm page: {', '.join(sides)} (ink spans "
+            f"x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f} mm); move it with --at or shrink it "
+            "with --size"
+        )
 
 
 def limit_dz(xy: np.ndarray, z: np.ndarray, max_dz_per_mm: float) -> np.ndarray:
@@ -276,13 +312,15 @@ def plan_runs(
     workspace: Workspace | None = None,
     source: str = "",
     tool: str | None = None,
+    glyph_of: tuple[int | None, ...] = (),
 ) -> MotionPlan:
-    """A checked plan from pen-down runs already in robot coordinates ((N, 4) x, y, z, r).
+    """A checked plan from pen-down runs already in robot coordinates ((N, 4) x, y, z, r);
+    ``glyph_of`` gives each run's glyph on a page.
 
     The calibration ladder uses this directly, with z levels of its own.
     """
     ws = workspace or MAGICIAN
-    lim = calibration.workspace
+    lim = calibration.limits
     limits = (lim.r_min_mm, lim.r_max_mm, lim.z_min_mm, lim.z_max_mm)
     up = calibration.pen_up_mm
     strokes, prev = [], None
@@ -296,7 +334,8 @@ def plan_runs(
         approach = (float(pts[0, 0]), float(pts[0, 1]), up, float(pts[0, 3]))
         lift = (float(pts[-1, 0]), float(pts[-1, 1]), up, float(pts[-1, 3]))
         turns = bool(np.ptp(pts[:, 3]) > R_TOLERANCE_DEG)
-        stroke = StrokeMotion(i, approach, pts, lift, turns)
+        glyph = glyph_of[i] if i < len(glyph_of) else None
+        stroke = StrokeMotion(i, approach, pts, lift, turns, glyph)
         _check_stroke(stroke, prev, ws, limits)
         strokes.append(stroke)
         prev = lift
@@ -387,23 +426,36 @@ def robot_to_page(plan: MotionPlan, xy_robot: np.ndarray) -> np.ndarray:
     return (np.asarray(xy_robot, float) - m[:, 2]) @ inv.T
 
 
-def preview_png(plan: MotionPlan, path: str | Path | None = None, px_per_mm: float = 4.0) -> bytes:
-    """PNG of what the arm will draw, on the page (x right, y down), black on white: each
-    pen-down run as a line whose width is what its z draws (the inverse of width→z). Writes
-    the file atomically when ``path`` is given; returns the PNG bytes either way."""
-    from calli.io import write_atomic
-    from calli.robot.emulator import png_bytes, stamp_discs
+def draw_on_page(
+    plan: MotionPlan, runs_xyz: list[np.ndarray], px_per_mm: float = 4.0
+) -> np.ndarray:
+    """Robot pen-down runs ((N, 3) x, y, z mm: the plan's, or an emulator's touch record) drawn
+    on the page (x right, y down), black on white (uint8, 0 = ink): each run a line whose
+    width is what its z draws (the inverse of width→z)."""
+    from calli.robot.emulator import stamp_discs
 
     w_mm, h_mm = plan.page_size_mm
     shape = (max(1, math.ceil(h_mm * px_per_mm)), max(1, math.ceil(w_mm * px_per_mm)))
     lines, widths = [], []
-    for s in plan.strokes:
-        lines.append(robot_to_page(plan, s.points_mm[:, :2]) * px_per_mm)
-        z = s.points_mm[:, 2]
+    for run in runs_xyz:
+        run = np.asarray(run, float).reshape(-1, 3)
+        # page mm → continuous px (x right, y down), then to stamp_discs' pixel-centre grid
+        lines.append(robot_to_page(plan, run[:, :2]) * px_per_mm - 0.5)
+        z = run[:, 2]
         w = np.full(len(z), 0.5) if plan.width_to_z is None else width_from_z(plan.width_to_z, z)
         widths.append(w * px_per_mm)
     coverage = stamp_discs(shape, lines, widths)
-    data = png_bytes(np.round(255.0 * (1.0 - coverage)).astype(np.uint8), "the preview")
+    return np.round(255.0 * (1.0 - coverage)).astype(np.uint8)
+
+
+def preview_png(plan: MotionPlan, path: str | Path | None = None, px_per_mm: float = 4.0) -> bytes:
+    """PNG of what the arm will draw, on the page (see :func:`draw_on_page`). Writes the file
+    atomically when ``path`` is given; returns the PNG bytes either way."""
+    from calli.io import write_atomic
+    from calli.robot.emulator import png_bytes
+
+    image = draw_on_page(plan, [s.points_mm[:, :3] for s in plan.strokes], px_per_mm)
+    data = png_bytes(image, "the preview")
     if path is not None:
         write_atomic(path, data)
     return data

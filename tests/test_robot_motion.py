@@ -12,14 +12,13 @@ import pytest
 
 from calli import formats
 from calli.errors import CalliError, InputError, RobotAlarm, RobotError, UnreachableError
-from calli.formats import Calibration, WidthToZ
-from calli.formats import Workspace as Limits
+from calli.formats import Calibration, Limits, WidthToZ
 from calli.plan import Drawing, PageStroke, load_drawing
 from calli.robot.client import DobotClient, open_port
 from calli.robot.emulator import DobotEmulator, Faults
 from calli.robot.execute import Progress, execute
 from calli.robot.journal import Journal
-from calli.robot.write import limit_dz, plan_motion, preview_png, width_from_z
+from calli.robot.motion import limit_dz, plan_motion, preview_png, width_from_z
 
 ROOT = Path(__file__).resolve().parent.parent
 GLYPH = ROOT / "calli" / "data" / "examples" / "yong.png"
@@ -125,10 +124,10 @@ def test_out_of_workspace_refused_before_any_byte() -> None:
 
 def test_the_offending_point_and_the_arm_limits_are_named() -> None:
     d = drawing({"xy": [(40, 40), (41, 40)]}, {"xy": [(40, 40), (40, 30), (40, 1)]})
-    tight = calibration(workspace=Limits(r_min_mm=80, r_max_mm=270))
+    tight = calibration(limits=Limits(r_min_mm=80, r_max_mm=270))
     with pytest.raises(UnreachableError, match=r"^stroke 2, between points 2 and 3 at .* > 270"):
         plan_motion(d, tight)
-    deep = calibration(workspace=Limits(z_min_mm=-5.0))  # the map goes down to -6 mm
+    deep = calibration(limits=Limits(z_min_mm=-5.0))  # the map goes down to -6 mm
     with pytest.raises(UnreachableError, match=r"^stroke 1, point 1 at .*\(z -6.0 < -5 mm\)"):
         plan_motion(drawing({"xy": [(40, 40)], "w": 8.0}), deep)
     near = ((0.0, -1.0, 215.0), (-1.0, 0.0, 40.0))  # the page's near edge at x = 135 mm
@@ -138,15 +137,16 @@ def test_the_offending_point_and_the_arm_limits_are_named() -> None:
 
 def test_pen_up_travel_between_strokes_is_checked() -> None:
     # Both strokes are reachable, but the straight travel between them passes the base.
-    page = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-    d = drawing({"xy": [(200, 120), (201, 120)]}, {"xy": [(200, -120), (201, -120)]})
+    page = ((1.0, 0.0, 0.0), (0.0, 1.0, -150.0))  # a large page: robot y = page y - 150
+    d = drawing({"xy": [(200, 270), (201, 270)]}, {"xy": [(200, 30), (201, 30)]})
     limits = Limits(r_min_mm=210, r_max_mm=320)
+    big = {"page_width_mm": 400.0, "page_height_mm": 400.0}
     with pytest.raises(UnreachableError, match=r"^pen-up travel to stroke 2 at .*r 20\d\.\d < 210"):
-        plan_motion(d, calibration(page_to_robot=page, workspace=limits))
+        plan_motion(d, calibration(page_to_robot=page, limits=limits, **big))
 
 
 def test_travel_from_where_the_arm_stands_is_checked_before_moving(glyph) -> None:
-    cal = calibration(workspace=Limits(r_min_mm=205.0))
+    cal = calibration(limits=Limits(r_min_mm=205.0))
     plan = plan_motion(load_drawing(glyph[1], size_mm=SIZE_MM), cal)
     emu = DobotEmulator()  # stands at its home, (200, 0, 50): inside r_min
     with pytest.raises(
@@ -227,7 +227,7 @@ def test_glyph_end_to_end_over_a_pty_matches_the_render(glyph, glyph_plan, capsy
     score = iou(drawn, rendered)
     with capsys.disabled():
         print(f"\nemulator drawing vs calli render IoU = {score:.3f} ({traj.provenance.method})")
-    assert score >= 0.9
+    assert score >= 0.95  # 0.93 before the emulator picture moved to pixel centres
 
 
 def test_disconnect_then_resume_draws_each_stroke_once(glyph_plan, tmp_path) -> None:
@@ -381,3 +381,17 @@ def test_an_alarm_aborts_and_lifts_instead_of_waiting(glyph_plan) -> None:
         execute(glyph_plan, DobotClient(emu.serial()), wait_timeout_s=5.0)
     assert 0x11 in e.value.codes and isinstance(e.value, CalliError)
     assert emu.pose.z_mm == pytest.approx(glyph_plan.pen_up_mm)
+
+
+def test_the_emulator_drawing_on_the_page_matches_the_preview(glyph_plan) -> None:
+    """What the emulated pen drew, mapped back onto the page (as `calli emulate --preview -c`
+    shows it), is the plan's own preview: same pixel grid, no half-pixel shift."""
+    from calli.robot.motion import draw_on_page, plan_runs
+
+    emu = DobotEmulator()
+    execute(glyph_plan, DobotClient(emu.serial()))
+    page = plan_runs([], calibration())
+    drawn = draw_on_page(page, [list(t) for t in emu.touches]) < 128
+    planned = draw_on_page(glyph_plan, [s.points_mm[:, :3] for s in glyph_plan.strokes]) < 128
+    assert drawn.shape == (320, 320) and drawn.sum() > 1000
+    assert iou(drawn, planned) > 0.995
