@@ -1,0 +1,369 @@
+"""Known characters: the reference strokes of hanzi-writer-data registered onto the glyph.
+
+When the character is known (a font converter asked for it, or the user said ``--char``), its
+stroke count and order are not a guess: :mod:`calli.refdata` has them. This method keeps them and
+takes only the geometry from the glyph, in the working canvas of
+:mod:`calli.decompose.preprocess`:
+
+1. **Place.** The reference's outline box (hanzi-writer units, y up) is mapped onto the ink's
+   bounding box, x and y scaled apart. The medians are resampled every ~2 px.
+2. **Global affine.** Iterative closest points against the glyph's skeleton, both ways: each
+   reference point pulls toward the nearest skeleton pixel *of a similar direction* (the
+   skeleton is split into four overlapping direction bins, ``DIR_TOL_DEG`` either side, each
+   with its own nearest-pixel map), and each skeleton pixel pulls the nearest reference point.
+   Pairs farther than ``TRIM_K`` × the median distance are dropped. ``GLOBAL_ITERS`` rounds.
+3. **Per stroke.** Each stroke gets its own small affine map (ridge-regularised toward no
+   change, ``STROKE_RIDGE``) from its points' direction-aware nearest skeleton pixels within
+   ``STROKE_REACH`` stroke widths: a component drawn narrower or a stroke placed lower in this
+   font moves on its own. ``STROKE_ITERS`` rounds.
+4. **Finish.** Each stroke is fitted as a polyline with widths 2·DT, moved onto the medial axis
+   and continued to the ink's edge (:func:`calli.decompose.fit.snap_to_axis`), then all strokes
+   are optimised against the ink (:func:`calli.decompose.fit.fit_strokes`). Count and order stay
+   the reference's.
+5. **Confidence.** ``ink_covered``: the share of ink pixels the strokes draw (dilated 1 px);
+   ``on_ink_min``: the least share of one stroke's centreline that lies on ink; ``residual_px``:
+   the mean distance of the registered reference points to the skeleton (working px, 256 wide).
+   Below ``MIN_INK_COVERED`` or ``MIN_ON_INK``, or above ``MAX_RESIDUAL_PX``, the glyph falls back
+   to the skeleton method and ``extra["reference"]["fallback"]`` says why; so does a character
+   the data lacks (``"no reference"``), without a warning.
+
+The thresholds were set on ``train_5000`` characters rendered in AR PL KaitiM GB, AR PL UMing and
+Noto Sans CJK (``bench/reference_quality.py --tune``), never on a benchmark character.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph
+
+GLOBAL_ITERS = 12
+STROKE_ITERS = 6
+DIR_TOL_DEG = 35.0
+TRIM_K = 3.0
+STROKE_REACH = 0.9  # per stroke: pairs within this many stroke widths (at least 4 px)
+STROKE_RIDGE = 4.0  # per stroke: weight of "no change", in points
+STEP_PX = 2.0
+MIN_INK_COVERED = 0.90
+MIN_ON_INK = 0.60
+MAX_RESIDUAL_PX = 3.0
+METHOD = "reference+fit"
+
+
+@dataclass(frozen=True)
+class Confidence:
+    ink_covered: float  # share of ink pixels drawn by the strokes
+    on_ink_min: float  # least share of one stroke's centreline on ink
+    residual_px: float  # mean distance of registered reference points to the skeleton
+
+    def problem(self) -> str | None:
+        """Why this registration is not trusted, or None."""
+        if self.ink_covered < MIN_INK_COVERED:
+            return f"ink covered {self.ink_covered:.2f} < {MIN_INK_COVERED}"
+        if self.on_ink_min < MIN_ON_INK:
+            return f"a stroke only {self.on_ink_min:.2f} on ink < {MIN_ON_INK}"
+        if self.residual_px > MAX_RESIDUAL_PX:
+            return f"residual {self.residual_px:.1f} px > {MAX_RESIDUAL_PX}"
+        return None
+
+    def as_dict(self) -> dict:
+        return {
+            "ink_covered": round(self.ink_covered, 4),
+            "on_ink_min": round(self.on_ink_min, 4),
+            "residual_px": round(self.residual_px, 3),
+        }
+
+
+# --------------------------------------------------------------------------- the glyph's axis
+
+
+@dataclass(frozen=True, eq=False)
+class Axis:
+    """The glyph's skeleton with nearest-point lookups, all in continuous px."""
+
+    mask: np.ndarray  # (H, W) bool ink
+    dt: np.ndarray  # (H, W) distance transform of the ink
+    pts: np.ndarray  # (K, 2) skeleton pixel centres
+    tree: object  # cKDTree over pts
+    trees: tuple  # per direction bin: (cKDTree, its points)
+    bins: np.ndarray  # (4,) bin centre angles, rad in [0, π)
+
+
+def _orientation(skel: np.ndarray, win: int = 9) -> np.ndarray:
+    """Each pixel's local line direction (rad in [0, π)) from the skeleton's second moments."""
+    from scipy.ndimage import uniform_filter
+
+    h, w = skel.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    s = skel.astype(np.float32)
+    m = lambda a: uniform_filter(a, win, mode="constant")  # noqa: E731
+    m0 = np.maximum(m(s), 1e-6)
+    mx, my = m(s * xx) / m0, m(s * yy) / m0
+    cxx, cyy = m(s * xx * xx) / m0 - mx**2, m(s * yy * yy) / m0 - my**2
+    cxy = m(s * xx * yy) / m0 - mx * my
+    return np.mod(0.5 * np.arctan2(2 * cxy, cxx - cyy), np.pi)
+
+
+def glyph_axis(mask: np.ndarray) -> Axis:
+    from scipy.ndimage import distance_transform_edt
+    from scipy.spatial import cKDTree
+    from skimage.morphology import skeletonize
+
+    from calli.decompose.skeleton_graph import clean_mask
+
+    m = clean_mask(mask)
+    if not m.any():
+        m = mask
+    dt = distance_transform_edt(m)
+    skel = skeletonize(m)
+    if not skel.any():
+        skel = m.copy()
+    rr, cc = np.nonzero(skel)
+    pts = np.column_stack([cc, rr]).astype(float) + 0.5
+    theta = _orientation(skel)[rr, cc]
+    bins = np.arange(4) * np.pi / 4
+    tol = np.radians(DIR_TOL_DEG)
+    trees = []
+    for b in bins:
+        sub = np.abs(np.mod(theta - b + np.pi / 2, np.pi) - np.pi / 2) <= tol
+        sub_pts = pts[sub] if sub.any() else pts
+        trees.append((cKDTree(sub_pts), sub_pts))
+    return Axis(m, dt, pts, cKDTree(pts), tuple(trees), bins)
+
+
+def nearest_any(axis: Axis, p: np.ndarray) -> np.ndarray:
+    """For points, the nearest skeleton pixel centre."""
+    return axis.pts[axis.tree.query(p)[1]]
+
+
+def nearest_oriented(axis: Axis, p: np.ndarray, tangent_angle: np.ndarray) -> np.ndarray:
+    """For points with line directions (rad), the nearest skeleton pixel of a similar direction."""
+    diff = np.abs(np.mod(tangent_angle[:, None] - axis.bins[None] + np.pi / 2, np.pi) - np.pi / 2)
+    which = np.argmin(diff, axis=1)
+    out = np.empty_like(p)
+    for k, (tree, sub_pts) in enumerate(axis.trees):
+        sel = which == k
+        if sel.any():
+            out[sel] = sub_pts[tree.query(p[sel])[1]]
+    return out
+
+
+# --------------------------------------------------------------------------- registration
+
+
+def _resample(pts: np.ndarray, step: float) -> np.ndarray:
+    from calli.geometry import resample_polyline
+
+    if len(pts) < 2:
+        return np.vstack([pts, pts])
+    return resample_polyline(pts, step)
+
+
+def _tangent_angles(strokes: list[np.ndarray]) -> np.ndarray:
+    out = []
+    for s in strokes:
+        g = np.gradient(s, axis=0) if len(s) > 1 else np.array([[1.0, 0.0]])
+        out.append(np.mod(np.arctan2(g[:, 1], g[:, 0]), np.pi))
+    return np.concatenate(out)
+
+
+def _affine_fit(src: np.ndarray, dst: np.ndarray, wts: np.ndarray) -> np.ndarray:
+    """Weighted least-squares 2×3 affine map src → dst."""
+    phi = np.column_stack([src, np.ones(len(src))])  # (N, 3)
+    a = phi.T @ (phi * wts[:, None]) + 1e-6 * np.eye(3)
+    return np.linalg.solve(a, phi.T @ (dst * wts[:, None])).T  # (2, 3)
+
+
+def _apply(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ m[:, :2].T + m[:, 2]
+
+
+def _place(ref, mask: np.ndarray) -> list[np.ndarray]:
+    """The reference medians, y down, mapped box to box onto the ink (continuous px)."""
+    from calli.refdata import ASCENDER
+
+    ys, xs = np.nonzero(mask)
+    gx0, gx1, gy0, gy1 = xs.min(), xs.max() + 1.0, ys.min(), ys.max() + 1.0
+    bx0, by0, bx1, by1 = ref.bbox
+    rx0, rx1, ry0, ry1 = bx0, bx1, ASCENDER - by1, ASCENDER - by0  # y down
+    sx, sy = (gx1 - gx0) / max(rx1 - rx0, 1.0), (gy1 - gy0) / max(ry1 - ry0, 1.0)
+    out = []
+    for m in ref.medians:
+        p = np.column_stack([gx0 + (m[:, 0] - rx0) * sx, gy0 + (ASCENDER - m[:, 1] - ry0) * sy])
+        out.append(_resample(p, STEP_PX))
+    return out
+
+
+def _global_icp(axis: Axis, strokes: list[np.ndarray]) -> list[np.ndarray]:
+    from scipy.spatial import cKDTree
+
+    base = np.vstack(strokes)
+    angles0 = _tangent_angles(strokes)
+    m = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    sizes = np.cumsum([len(s) for s in strokes])[:-1]
+    for _ in range(GLOBAL_ITERS):
+        p = _apply(m, base)
+        tan = np.column_stack([np.cos(angles0), np.sin(angles0)]) @ m[:, :2].T  # (N, 2)
+        ang = np.mod(np.arctan2(tan[:, 1], tan[:, 0]), np.pi)
+        q = nearest_oriented(axis, p, ang)
+        d = np.hypot(*(q - p).T)
+        keep = d <= max(TRIM_K * np.median(d), 2.0)
+        _, j = cKDTree(p).query(axis.pts)  # each skeleton pixel's nearest reference point
+        e = np.hypot(*(axis.pts - p[j]).T)
+        keep_r = e <= max(TRIM_K * np.median(e), 2.0)
+        src = np.vstack([base[keep], base[j[keep_r]]])
+        dst = np.vstack([q[keep], axis.pts[keep_r]])
+        wts = np.concatenate(
+            [np.ones(keep.sum()), np.full(keep_r.sum(), len(base) / max(len(e), 1))]
+        )
+        if len(src) < 6:
+            break
+        m = _affine_fit(src, dst, wts)
+    return np.split(_apply(m, base), sizes)
+
+
+def _stroke_adjust(
+    axis: Axis, strokes: list[np.ndarray], widths_px: list[float]
+) -> list[np.ndarray]:
+    out = []
+    for s, w in zip(strokes, widths_px, strict=True):
+        p = s.copy()
+        reach = max(4.0, STROKE_REACH * w)
+        c = p.mean(0)
+        ext = max(float(np.ptp(p, axis=0).max()), 1.0)
+        x = (p - c) / ext
+        phi = np.column_stack([x, np.ones(len(x))])  # (N, 3)
+        ridge = np.diag([STROKE_RIDGE, STROKE_RIDGE, STROKE_RIDGE / 4])
+        theta = np.zeros((3, 2))  # displacement per normalised x, y and a shift, px
+        for _ in range(STROKE_ITERS):
+            cur = p + phi @ theta
+            q = nearest_oriented(axis, cur, _tangent_angles([cur]))
+            r = q - p
+            wts = (np.hypot(*(q - cur).T) <= reach).astype(float)
+            if wts.sum() < 2:
+                break
+            theta = np.linalg.solve(
+                phi.T @ (phi * wts[:, None]) + ridge, phi.T @ (r * wts[:, None])
+            )
+        out.append(p + phi @ theta)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Registration:
+    polylines: list[np.ndarray]  # per stroke (N, 2), continuous px, reference order
+    widths_px: list[float]  # per stroke, the reference's mean width at this scale
+    axis: Axis
+    residual_px: float  # mean distance of the points to the skeleton
+
+
+def register(mask: np.ndarray, ref) -> Registration:
+    """The reference's medians laid onto the ink ``mask`` (steps 1–3 of the module)."""
+    axis = glyph_axis(mask)
+    strokes = _place(ref, axis.mask)
+    strokes = _global_icp(axis, strokes)
+    ys = np.nonzero(axis.mask.any(axis=1))[0]
+    xs = np.nonzero(axis.mask.any(axis=0))[0]
+    bx0, by0, bx1, by1 = ref.bbox
+    k = np.sqrt(
+        ((xs[-1] - xs[0] + 1) / max(bx1 - bx0, 1)) * ((ys[-1] - ys[0] + 1) / max(by1 - by0, 1))
+    )
+    widths = [float(w * k) for w in ref.widths]
+    strokes = _stroke_adjust(axis, strokes, widths)
+    allp = np.vstack(strokes)
+    d = np.hypot(*(nearest_any(axis, allp) - allp).T)
+    return Registration(strokes, widths, axis, float(d.mean()))
+
+
+# --------------------------------------------------------------------------- strokes
+
+
+def _to_stroke(poly: np.ndarray, axis: Axis, width_px: float) -> Stroke:
+    """A registered polyline moved onto the medial axis and fitted (straight pieces when the
+    snap finds no ink under it)."""
+    from calli.decompose.fit import snap_to_axis
+
+    pts = poly if len(poly) > 1 else np.vstack([poly, poly + [0.5, 0.0]])
+    first = Stroke(
+        tuple(
+            Segment(tuple(a), tuple((a + b) / 2), tuple(b), width_px, width_px)
+            for a, b in itertools.pairwise(pts)
+        )
+    )
+    snapped = snap_to_axis(first, axis.mask, axis.dt)
+    return snapped if snapped is not None else first
+
+
+def confidence(strokes: Strokes, mask: np.ndarray, residual_px: float) -> Confidence:
+    """Step 5 of the module. The strokes are drawn as discs along their centrelines, one pixel
+    wider all round (a cheap stand-in for the renderer, which costs more than the rest)."""
+    import cv2
+
+    from calli.geometry import sample_stroke
+
+    h, w = mask.shape
+    drawn = np.zeros((h, w), np.uint8)
+    near = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    on = []
+    for st in strokes.strokes:
+        xyw = sample_stroke(st, 1.0)
+        for x, y, wd in xyw:
+            cv2.circle(drawn, (int(x), int(y)), round(wd / 2 + 1), 1, -1)
+        r = np.clip(xyw[:, 1].astype(int), 0, h - 1)
+        c = np.clip(xyw[:, 0].astype(int), 0, w - 1)
+        on.append(float(near[r, c].mean()) if len(xyw) else 0.0)
+    covered = float((drawn.astype(bool) & mask).sum() / max(mask.sum(), 1))
+    return Confidence(covered, min(on) if on else 0.0, residual_px)
+
+
+def decompose_reference(prep, ref, fit: bool = True) -> tuple[Strokes, Confidence]:
+    """Working-canvas strokes of a prepared glyph registered from ``ref``, and their confidence."""
+    reg = register(prep.mask, ref)
+    h, w = prep.mask.shape
+    strokes = tuple(
+        _to_stroke(p, reg.axis, wd) for p, wd in zip(reg.polylines, reg.widths_px, strict=True)
+    )
+    work = Strokes(Canvas(w, h), strokes)
+    if fit:
+        from calli.decompose.fit import fit_strokes
+
+        work = fit_strokes(work, prep.mask)
+    return work, confidence(work, prep.mask, reg.residual_px)
+
+
+def decompose(
+    grey: np.ndarray, char: str | None, *, source: str | None = None, fit: bool = True
+) -> Strokes:
+    """Glyph image of a known character → its reference strokes with the glyph's geometry.
+
+    Falls back to :func:`calli.decompose.skeleton.decompose` when ``char`` has no reference or
+    the registration is not trusted; ``extra["reference"]`` records the confidence and why.
+    """
+    from calli.decompose.preprocess import map_strokes_back, prepare
+    from calli.refdata import lookup
+
+    ref = lookup(char) if char else None
+    info: dict = {"char": char}
+    if ref is not None:
+        prep = prepare(grey)
+        work, conf = decompose_reference(prep, ref, fit)
+        info.update(conf.as_dict())
+        why = conf.problem()
+        if why is None:
+            out = map_strokes_back(work, prep.transform, prep.canvas)
+            return replace(
+                out,
+                glyph_png=encode_glyph(prep.ink),
+                provenance=Provenance(METHOD if fit else "reference", source=source),
+                extra={"reference": {**info, "fallback": None}},
+            )
+        info["fallback"] = f"low confidence: {why}"
+    else:
+        info["fallback"] = "no reference"
+    from calli.decompose.skeleton import decompose as skeleton
+
+    out = skeleton(grey, source=source, fit=fit)
+    return replace(out, extra={**out.extra, "reference": info})
