@@ -47,6 +47,10 @@ TRIM_K = 3.0
 STROKE_REACH = 0.9  # per stroke: pairs within this many stroke widths (at least 4 px)
 STROKE_RIDGE = 4.0  # per stroke: weight of "no change", in points
 STEP_PX = 2.0
+WARP_SIGMAS = (32.0, 16.0, 8.0)  # px
+WARP_ITERS = 3
+WARP_PRIOR = 2.0
+WARP_CELL_PX = 4
 MIN_INK_COVERED = 0.90
 MIN_ON_INK = 0.60
 MAX_RESIDUAL_PX = 3.0
@@ -87,6 +91,7 @@ class Axis:
     mask: np.ndarray  # (H, W) bool ink
     dt: np.ndarray  # (H, W) distance transform of the ink
     pts: np.ndarray  # (K, 2) skeleton pixel centres
+    theta: np.ndarray  # (K,) their line directions, rad in [0, π)
     tree: object  # cKDTree over pts
     trees: tuple  # per direction bin: (cKDTree, its points)
     bins: np.ndarray  # (4,) bin centre angles, rad in [0, π)
@@ -131,12 +136,33 @@ def glyph_axis(mask: np.ndarray) -> Axis:
         sub = np.abs(np.mod(theta - b + np.pi / 2, np.pi) - np.pi / 2) <= tol
         sub_pts = pts[sub] if sub.any() else pts
         trees.append((cKDTree(sub_pts), sub_pts))
-    return Axis(m, dt, pts, cKDTree(pts), tuple(trees), bins)
+    return Axis(m, dt, pts, theta, cKDTree(pts), tuple(trees), bins)
 
 
 def nearest_any(axis: Axis, p: np.ndarray) -> np.ndarray:
     """For points, the nearest skeleton pixel centre."""
     return axis.pts[axis.tree.query(p)[1]]
+
+
+def _bin_of(angle: np.ndarray, bins: np.ndarray) -> np.ndarray:
+    diff = np.abs(np.mod(angle[:, None] - bins[None] + np.pi / 2, np.pi) - np.pi / 2)
+    return np.argmin(diff, axis=1)
+
+
+def reverse_oriented(axis: Axis, p: np.ndarray, tangent_angle: np.ndarray) -> np.ndarray:
+    """For each skeleton pixel, the index of the nearest point of a similar direction."""
+    from scipy.spatial import cKDTree
+
+    out = np.zeros(len(axis.pts), int)
+    pb, sb = _bin_of(tangent_angle, axis.bins), _bin_of(axis.theta, axis.bins)
+    for k in range(len(axis.bins)):
+        sel, cand = sb == k, np.nonzero(pb == k)[0]
+        if not sel.any():
+            continue
+        if len(cand) == 0:
+            cand = np.arange(len(p))
+        out[sel] = cand[cKDTree(p[cand]).query(axis.pts[sel])[1]]
+    return out
 
 
 def nearest_oriented(axis: Axis, p: np.ndarray, tangent_angle: np.ndarray) -> np.ndarray:
@@ -225,6 +251,56 @@ def _global_icp(axis: Axis, strokes: list[np.ndarray]) -> list[np.ndarray]:
     return np.split(_apply(m, base), sizes)
 
 
+def _warp(axis: Axis, strokes: list[np.ndarray]) -> list[np.ndarray]:
+    """A smooth deformation of all strokes together, coarse to fine (step 3 of the module).
+
+    Each round, the direction-aware nearest skeleton pixel of every point and the nearest point
+    of every skeleton pixel give displacement samples (trimmed as in the global step); the
+    displacement applied at a point is their Gaussian-weighted mean (width σ), shrunk toward
+    zero where samples are few (``WARP_PRIOR`` samples' worth of "no move").
+    """
+    sizes = np.cumsum([len(s) for s in strokes])[:-1]
+    p = np.vstack(strokes)
+    for sigma in WARP_SIGMAS:
+        for _ in range(WARP_ITERS):
+            ang = _tangent_angles(np.split(p, sizes))
+            q = nearest_oriented(axis, p, ang)
+            d = np.hypot(*(q - p).T)
+            keep = d <= max(TRIM_K * np.median(d), sigma)
+            j = reverse_oriented(axis, p, ang)
+            e = axis.pts - p[j]
+            keep_r = np.hypot(*e.T) <= max(TRIM_K * np.median(np.hypot(*e.T)), sigma)
+            at = np.vstack([p[keep], p[j[keep_r]]])  # where each sample acts
+            disp = np.vstack([(q - p)[keep], e[keep_r]])
+            wts = np.concatenate([np.ones(keep.sum()), np.full(keep_r.sum(), 0.5)])
+            p = p + _smooth_field(at, disp, wts, p, sigma, axis.mask.shape)
+    return np.split(p, sizes)
+
+
+def _smooth_field(at, disp, wts, where, sigma: float, shape) -> np.ndarray:
+    """Gaussian-weighted mean of displacement samples, evaluated at ``where`` (N, 2).
+
+    Splatted onto a grid of ``WARP_CELL_PX`` cells and blurred there: the same as the sum over
+    samples to within a cell, at a cost that does not grow with the number of points.
+    """
+    from scipy.ndimage import gaussian_filter, map_coordinates
+
+    h, w = shape
+    gh, gw = h // WARP_CELL_PX + 1, w // WARP_CELL_PX + 1
+    r = np.clip((at[:, 1] / WARP_CELL_PX).astype(int), 0, gh - 1)
+    c = np.clip((at[:, 0] / WARP_CELL_PX).astype(int), 0, gw - 1)
+    acc = np.zeros((3, gh, gw))
+    for k, v in enumerate((wts * disp[:, 0], wts * disp[:, 1], wts)):
+        np.add.at(acc[k], (r, c), v)
+    s = sigma / WARP_CELL_PX
+    acc = np.stack([gaussian_filter(a, s, mode="constant", truncate=3.0) for a in acc])
+    gy, gx = where[:, 1] / WARP_CELL_PX - 0.5, where[:, 0] / WARP_CELL_PX - 0.5
+    val = [map_coordinates(a, [gy, gx], order=1, mode="nearest") for a in acc]
+    # the grid's weights are densities per cell; the prior is in samples, spread like a kernel
+    norm = val[2] + WARP_PRIOR / (2 * np.pi * s * s)
+    return np.column_stack([val[0] / norm, val[1] / norm])
+
+
 def _stroke_adjust(
     axis: Axis, strokes: list[np.ndarray], widths_px: list[float]
 ) -> list[np.ndarray]:
@@ -265,6 +341,7 @@ def register(mask: np.ndarray, ref) -> Registration:
     axis = glyph_axis(mask)
     strokes = _place(ref, axis.mask)
     strokes = _global_icp(axis, strokes)
+    strokes = _warp(axis, strokes)
     ys = np.nonzero(axis.mask.any(axis=1))[0]
     xs = np.nonzero(axis.mask.any(axis=0))[0]
     bx0, by0, bx1, by1 = ref.bbox
