@@ -13,6 +13,7 @@ from calli.cli._base import app
 from calli.cli import stages  # noqa: F401
 from calli.cli import robot  # noqa: F401
 from calli.cli import jobs  # noqa: F401
+from calli.cli import export  # noqa: F401
 
 # isort: on
 
