@@ -1,7 +1,7 @@
 """Known characters: how well the reference strokes land on fonts they were and were not drawn from.
 
-Usage: python bench/reference_quality.py [--n 50] [--workers 2] [--sheets DIR] [--tune]
-       [--only NAME ...]
+Usage: python bench/reference_quality.py [--n 50] [--n-sets 0] [--workers 2] [--sheets DIR]
+       [--tune] [--only NAME ...] [--methods reference+fit skeleton+fit]
 
 Rows, each decomposed by ``reference+fit`` (the character given) and, for comparison, by the
 default ``skeleton+fit``, in a ``--workers`` process pool (ms/glyph = wall time / glyphs):
@@ -109,7 +109,25 @@ def _one(args: tuple[str, str, str]) -> dict:
     return row
 
 
-def characters(kind: str, n: int, tune: bool) -> list[str]:
+def _image_only(args: tuple[str, str, str]) -> int:
+    return _image(args[0], args[1])[0].shape[0]
+
+
+def _decompose_only(args: tuple[str, str, str]) -> int:
+    """One glyph decomposed and nothing else (the speed rows): its stroke count."""
+    kind, char, method = args
+    import torch
+
+    torch.set_num_threads(1)
+    from calli.decompose import reference, skeleton
+
+    grey, _ = _image(kind, char)
+    if method == "reference+fit":
+        return len(reference.decompose(grey, char).strokes)
+    return len(skeleton.decompose(grey, fit=True).strokes)
+
+
+def characters(kind: str, n: int, tune: bool, n_sets: int = 0) -> list[str]:
     from calli.bench.groundtruth import load_set
     from calli.refdata import known
     from calli.resources import data_dir
@@ -119,6 +137,10 @@ def characters(kind: str, n: int, tune: bool) -> list[str]:
         chars = [c for c in chars if known(c)]
         return chars[-n:]  # the end of the seeded ranking: the smaller manifests hold its start
     pool = [g.char for g in load_set("ukai-trad100" if kind == "ukai-trad100" else "kaiti200")]
+    if kind in ("kaiti200", "ukai-trad100") and n_sets == 0:
+        return pool  # the whole benchmark set
+    if kind in ("kaiti200", "ukai-trad100"):
+        n = n_sets
     step = max(1, len(pool) // n)
     return pool[::step][:n]
 
@@ -175,9 +197,11 @@ def sheet(rows: list[dict], path: Path, title: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", type=int, default=50)
+    parser.add_argument("--n-sets", type=int, default=0, help="GT sets: glyphs (0: all)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--sheets", type=Path)
     parser.add_argument("--tune", action="store_true")
+    parser.add_argument("--speed", type=int, default=0, help="also time N glyphs, nothing else")
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--methods", nargs="*", default=["reference+fit", "skeleton+fit"])
     args = parser.parse_args(argv)
@@ -196,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         list(pool.map(_one, [("uming", "永", "reference+fit")] * args.workers))  # warm up
         for kind in kinds:
-            chars = characters(kind, args.n, args.tune)
+            chars = characters(kind, args.n, args.tune, args.n_sets)
             for method in args.methods:
                 t0 = time.perf_counter()
                 rows = list(pool.map(_one, [(kind, c, method) for c in chars], chunksize=4))
@@ -212,6 +236,18 @@ def main(argv: list[str] | None = None) -> int:
                 if args.sheets and method == "reference+fit":
                     args.sheets.mkdir(parents=True, exist_ok=True)
                     fails_all[kind] = sheet(rows, args.sheets / f"{kind}.png", f"{kind}: {method}")
+        if args.speed:
+            print("\n| speed: 2-worker batch, decomposition only | method | glyphs | ms/glyph |")
+            print("|---|---|---|---|")
+            for kind in ("kaiti200", "noto-sans"):
+                chars = characters(kind, args.speed, False, args.speed)
+                for method in args.methods:
+                    jobs = [(kind, c, method) for c in chars]
+                    list(pool.map(_image_only, jobs[: 2 * args.workers]))  # fonts loaded
+                    t0 = time.perf_counter()
+                    list(pool.map(_decompose_only, jobs, chunksize=4))
+                    ms = (time.perf_counter() - t0) * 1000 / len(jobs)
+                    print(f"| {kind} | {method} | {len(jobs)} | {ms:.0f} |", flush=True)
     for kind, fails in fails_all.items():
         print(f"\n{kind}: {len(fails)} failures on the sheet")
         for line in fails:

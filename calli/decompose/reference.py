@@ -27,8 +27,12 @@ takes only the geometry from the glyph, in the working canvas of
    to the skeleton method and ``extra["reference"]["fallback"]`` says why; so does a character
    the data lacks (``"no reference"``), without a warning.
 
-The thresholds were set on ``train_5000`` characters rendered in AR PL KaitiM GB, AR PL UMing and
-Noto Sans CJK (``bench/reference_quality.py --tune``), never on a benchmark character.
+The thresholds were set on 40 ``train_5000`` characters rendered in each of AR PL KaitiM GB,
+AR PL UMing, Noto Serif CJK SC and Noto Sans CJK SC, each registered once with its own
+reference and once with another character's (never on a benchmark character). Over those 160
+right and 160 wrong registrations the right ones had ink covered ≥ 0.91, a stroke on ink
+≥ 0.52 and residual ≤ 2.4 px; the thresholds here let 1 right one fall back and accept 1–6 % of
+the wrong ones (which then draw the wrong character's strokes: ``--char`` is trusted).
 """
 
 from __future__ import annotations
@@ -51,9 +55,10 @@ WARP_SIGMAS = (32.0, 16.0, 8.0)  # px
 WARP_ITERS = 3
 WARP_PRIOR = 2.0
 WARP_CELL_PX = 4
-MIN_INK_COVERED = 0.90
-MIN_ON_INK = 0.60
-MAX_RESIDUAL_PX = 3.0
+MIN_INK_COVERED = 0.88
+MIN_ON_INK = 0.40
+MAX_RESIDUAL_PX = 2.2
+MAX_CROWDING = 2.0
 METHOD = "reference+fit"
 
 
@@ -62,6 +67,7 @@ class Confidence:
     ink_covered: float  # share of ink pixels drawn by the strokes
     on_ink_min: float  # least share of one stroke's centreline on ink
     residual_px: float  # mean distance of registered reference points to the skeleton
+    crowding: float  # drawn area summed over strokes / area drawn by any: > 1 where they overlap
 
     def problem(self) -> str | None:
         """Why this registration is not trusted, or None."""
@@ -71,6 +77,8 @@ class Confidence:
             return f"a stroke only {self.on_ink_min:.2f} on ink < {MIN_ON_INK}"
         if self.residual_px > MAX_RESIDUAL_PX:
             return f"residual {self.residual_px:.1f} px > {MAX_RESIDUAL_PX}"
+        if self.crowding > MAX_CROWDING:
+            return f"strokes on top of each other ({self.crowding:.2f} > {MAX_CROWDING})"
         return None
 
     def as_dict(self) -> dict:
@@ -78,6 +86,7 @@ class Confidence:
             "ink_covered": round(self.ink_covered, 4),
             "on_ink_min": round(self.on_ink_min, 4),
             "residual_px": round(self.residual_px, 3),
+            "crowding": round(self.crowding, 3),
         }
 
 
@@ -382,18 +391,22 @@ def confidence(strokes: Strokes, mask: np.ndarray, residual_px: float) -> Confid
     from calli.geometry import sample_stroke
 
     h, w = mask.shape
-    drawn = np.zeros((h, w), np.uint8)
+    drawn = np.zeros((h, w), np.uint16)  # how many strokes draw each pixel
+    one = np.zeros((h, w), np.uint8)
     near = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     on = []
     for st in strokes.strokes:
         xyw = sample_stroke(st, 1.0)
+        one[:] = 0
         for x, y, wd in xyw:
-            cv2.circle(drawn, (int(x), int(y)), round(wd / 2 + 1), 1, -1)
+            cv2.circle(one, (int(x), int(y)), round(wd / 2 + 1), 1, -1)
+        drawn += one
         r = np.clip(xyw[:, 1].astype(int), 0, h - 1)
         c = np.clip(xyw[:, 0].astype(int), 0, w - 1)
         on.append(float(near[r, c].mean()) if len(xyw) else 0.0)
-    covered = float((drawn.astype(bool) & mask).sum() / max(mask.sum(), 1))
-    return Confidence(covered, min(on) if on else 0.0, residual_px)
+    covered = float(((drawn > 0) & mask).sum() / max(mask.sum(), 1))
+    crowding = float(drawn.sum() / max((drawn > 0).sum(), 1))
+    return Confidence(covered, min(on) if on else 0.0, residual_px, crowding)
 
 
 def decompose_reference(prep, ref, fit: bool = True) -> tuple[Strokes, Confidence]:
