@@ -9,30 +9,37 @@ takes only the geometry from the glyph, in the working canvas of
    bounding box, x and y scaled apart. The medians are resampled every ~2 px.
 2. **Global affine.** Iterative closest points against the glyph's skeleton, both ways: each
    reference point pulls toward the nearest skeleton pixel *of a similar direction* (the
-   skeleton is split into four overlapping direction bins, ``DIR_TOL_DEG`` either side, each
-   with its own nearest-pixel map), and each skeleton pixel pulls the nearest reference point.
-   Pairs farther than ``TRIM_K`` × the median distance are dropped. ``GLOBAL_ITERS`` rounds.
-3. **Per stroke.** Each stroke gets its own small affine map (ridge-regularised toward no
+   skeleton's local direction from its second moments; four overlapping direction bins,
+   ``DIR_TOL_DEG`` either side, each with its own k-d tree), and each skeleton pixel pulls the
+   nearest reference point. Pairs farther than ``TRIM_K`` × the median distance are dropped.
+   ``GLOBAL_ITERS`` rounds.
+3. **Smooth warp, coarse to fine.** The same pairs (the reverse ones direction-aware too, and
+   trimmed no tighter than σ) give displacement samples; each point moves by their
+   Gaussian-weighted mean (σ in ``WARP_SIGMAS``, ``WARP_ITERS`` rounds each), shrunk toward no
+   move where samples are few (``WARP_PRIOR``). This is what lets a component drawn wider or
+   lower in another font move on its own while neighbouring strokes move together.
+4. **Per stroke.** Each stroke gets its own small affine map (ridge-regularised toward no
    change, ``STROKE_RIDGE``) from its points' direction-aware nearest skeleton pixels within
-   ``STROKE_REACH`` stroke widths: a component drawn narrower or a stroke placed lower in this
-   font moves on its own. ``STROKE_ITERS`` rounds.
-4. **Finish.** Each stroke is fitted as a polyline with widths 2·DT, moved onto the medial axis
-   and continued to the ink's edge (:func:`calli.decompose.fit.snap_to_axis`), then all strokes
-   are optimised against the ink (:func:`calli.decompose.fit.fit_strokes`). Count and order stay
-   the reference's.
-5. **Confidence.** ``ink_covered``: the share of ink pixels the strokes draw (dilated 1 px);
+   ``STROKE_REACH`` stroke widths. ``STROKE_ITERS`` rounds.
+5. **Finish.** Each polyline is moved onto the medial axis and continued to the ink's edge
+   (:func:`calli.decompose.fit.snap_to_axis`), then all strokes are optimised against the ink
+   (:func:`calli.decompose.fit.fit_strokes`). Count and order stay the reference's.
+6. **Confidence.** ``ink_covered``: the share of ink pixels the strokes draw (1 px wider);
    ``on_ink_min``: the least share of one stroke's centreline that lies on ink; ``residual_px``:
-   the mean distance of the registered reference points to the skeleton (working px, 256 wide).
-   Below ``MIN_INK_COVERED`` or ``MIN_ON_INK``, or above ``MAX_RESIDUAL_PX``, the glyph falls back
-   to the skeleton method and ``extra["reference"]["fallback"]`` says why; so does a character
-   the data lacks (``"no reference"``), without a warning.
+   the mean distance of the registered reference points to the skeleton (working px, 256 wide);
+   ``crowding``: all strokes' drawn area over the area any of them draws. Below
+   ``MIN_INK_COVERED`` or ``MIN_ON_INK``, or above ``MAX_RESIDUAL_PX`` or ``MAX_CROWDING``, the
+   glyph falls back to the skeleton method and ``extra["reference"]["fallback"]`` says why; so
+   does a character the data lacks (``"no reference"``), without a warning.
 
 The thresholds were set on 40 ``train_5000`` characters rendered in each of AR PL KaitiM GB,
 AR PL UMing, Noto Serif CJK SC and Noto Sans CJK SC, each registered once with its own
 reference and once with another character's (never on a benchmark character). Over those 160
 right and 160 wrong registrations the right ones had ink covered ≥ 0.91, a stroke on ink
-≥ 0.52 and residual ≤ 2.4 px; the thresholds here let 1 right one fall back and accept 1–6 % of
-the wrong ones (which then draw the wrong character's strokes: ``--char`` is trusted).
+≥ 0.52 and residual ≤ 2.4 px; the thresholds let 1 right one fall back and accept 1–6 % of the
+wrong ones. ``crowding`` (all strokes' drawn area over the area any draws; ≤ 1.29 on 96 right
+registrations, up to 5.7 on wrong ones) catches a many-stroke reference squeezed onto a simple
+glyph. A wrong character that passes draws that character's strokes: ``--char`` is trusted.
 """
 
 from __future__ import annotations
@@ -58,7 +65,7 @@ WARP_CELL_PX = 4
 MIN_INK_COVERED = 0.88
 MIN_ON_INK = 0.40
 MAX_RESIDUAL_PX = 2.2
-MAX_CROWDING = 2.0
+MAX_CROWDING = 1.6
 METHOD = "reference+fit"
 
 
@@ -346,7 +353,7 @@ class Registration:
 
 
 def register(mask: np.ndarray, ref) -> Registration:
-    """The reference's medians laid onto the ink ``mask`` (steps 1–3 of the module)."""
+    """The reference's medians laid onto the ink ``mask`` (steps 1–4 of the module)."""
     axis = glyph_axis(mask)
     strokes = _place(ref, axis.mask)
     strokes = _global_icp(axis, strokes)
@@ -384,7 +391,7 @@ def _to_stroke(poly: np.ndarray, axis: Axis, width_px: float) -> Stroke:
 
 
 def confidence(strokes: Strokes, mask: np.ndarray, residual_px: float) -> Confidence:
-    """Step 5 of the module. The strokes are drawn as discs along their centrelines, one pixel
+    """Step 6 of the module. The strokes are drawn as discs along their centrelines, one pixel
     wider all round (a cheap stand-in for the renderer, which costs more than the rest)."""
     import cv2
 
