@@ -320,28 +320,29 @@ def _smooth_field(at, disp, wts, where, sigma: float, shape) -> np.ndarray:
 def _stroke_adjust(
     axis: Axis, strokes: list[np.ndarray], widths_px: list[float]
 ) -> list[np.ndarray]:
-    out = []
-    for s, w in zip(strokes, widths_px, strict=True):
-        p = s.copy()
-        reach = max(4.0, STROKE_REACH * w)
-        c = p.mean(0)
+    """Step 4: one ridge-regularised affine displacement per stroke, all strokes per round."""
+    sizes = np.cumsum([len(s) for s in strokes])[:-1]
+    ridge = np.diag([STROKE_RIDGE, STROKE_RIDGE, STROKE_RIDGE / 4])
+    phis = []
+    for p in strokes:
         ext = max(float(np.ptp(p, axis=0).max()), 1.0)
-        x = (p - c) / ext
-        phi = np.column_stack([x, np.ones(len(x))])  # (N, 3)
-        ridge = np.diag([STROKE_RIDGE, STROKE_RIDGE, STROKE_RIDGE / 4])
-        theta = np.zeros((3, 2))  # displacement per normalised x, y and a shift, px
-        for _ in range(STROKE_ITERS):
-            cur = p + phi @ theta
-            q = nearest_oriented(axis, cur, _tangent_angles([cur]))
-            r = q - p
-            wts = (np.hypot(*(q - cur).T) <= reach).astype(float)
+        phis.append(np.column_stack([(p - p.mean(0)) / ext, np.ones(len(p))]))  # (N, 3)
+    reach = [max(4.0, STROKE_REACH * w) for w in widths_px]
+    thetas = [np.zeros((3, 2)) for _ in strokes]  # per normalised x, y and a shift, px
+    done = [False] * len(strokes)
+    for _ in range(STROKE_ITERS):
+        cur = [p + phi @ th for p, phi, th in zip(strokes, phis, thetas, strict=True)]
+        qs = np.split(nearest_oriented(axis, np.vstack(cur), _tangent_angles(cur)), sizes)
+        for k, (p, phi, q, c) in enumerate(zip(strokes, phis, qs, cur, strict=True)):
+            if done[k]:
+                continue
+            wts = (np.hypot(*(q - c).T) <= reach[k]).astype(float)
             if wts.sum() < 2:
-                break
-            theta = np.linalg.solve(
-                phi.T @ (phi * wts[:, None]) + ridge, phi.T @ (r * wts[:, None])
-            )
-        out.append(p + phi @ theta)
-    return out
+                done[k] = True
+                continue
+            a = phi.T @ (phi * wts[:, None]) + ridge
+            thetas[k] = np.linalg.solve(a, phi.T @ ((q - p) * wts[:, None]))
+    return [p + phi @ th for p, phi, th in zip(strokes, phis, thetas, strict=True)]
 
 
 @dataclass(frozen=True, eq=False)
