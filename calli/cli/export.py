@@ -19,7 +19,9 @@ app.add_typer(export_app, name="export")
 def hanzi_writer(
     sources: Annotated[
         list[Path],
-        typer.Argument(help="Strokes files (calli decompose output).", show_default=False),
+        typer.Argument(
+            help="Strokes files (calli decompose output).", metavar="STROKES", show_default=False
+        ),
     ],
     out_dir: Annotated[
         Path, typer.Option("--output", "-o", help="Folder for the <char>.json files.")
