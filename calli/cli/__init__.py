@@ -14,6 +14,7 @@ from calli.cli import stages  # noqa: F401
 from calli.cli import compose  # noqa: F401
 from calli.cli import robot  # noqa: F401
 from calli.cli import jobs  # noqa: F401
+from calli.cli import export  # noqa: F401
 
 # isort: on
 
