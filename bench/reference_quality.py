@@ -79,15 +79,15 @@ def _one(args: tuple[str, str, str]) -> dict:
     torch.set_num_threads(1)
     from calli.bench import metrics
     from calli.bench import percharacter as pc
-    from calli.decompose import reference, skeleton
+    from calli.decompose.methods import make
     from calli.refdata import lookup
 
     grey, glyph = _image(kind, char)
     t0 = time.perf_counter()
     if method == "reference+fit":
-        s = reference.decompose(grey, char, source=f"{kind}:{char}")
+        s = make("reference+fit")(grey, source=f"{kind}:{char}", char=char)
     else:
-        s = skeleton.decompose(grey, source=f"{kind}:{char}", fit=True)
+        s = make("skeleton+fit")(grey, source=f"{kind}:{char}")
     ms = (time.perf_counter() - t0) * 1000
     target = grey < 0.5
     pred = metrics.rasterise(s, target.shape) >= 0.5
@@ -119,12 +119,12 @@ def _decompose_only(args: tuple[str, str, str]) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from calli.decompose import reference, skeleton
+    from calli.decompose.methods import make
 
     grey, _ = _image(kind, char)
     if method == "reference+fit":
-        return len(reference.decompose(grey, char).strokes)
-    return len(skeleton.decompose(grey, fit=True).strokes)
+        return len(make("reference+fit")(grey, char=char).strokes)
+    return len(make("skeleton+fit")(grey).strokes)
 
 
 def characters(kind: str, n: int, tune: bool, n_sets: int = 0) -> list[str]:

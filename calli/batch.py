@@ -121,7 +121,7 @@ def _write(job: Job, strokes) -> None:
 def _one(run, job: Job, grey: np.ndarray | None = None) -> tuple[str, str | None]:
     try:
         grey = load_job_image(job) if grey is None else grey
-        _write(job, run(grey, source=_source(job)))
+        _write(job, run(grey, source=_source(job), char=job.char))
         return job.name, None
     except CalliError as e:
         return job.name, str(e)
@@ -157,7 +157,11 @@ def _work(
         except Exception as e:
             results[j.name] = f"{type(e).__name__}: {e}"
     try:
-        out = batch([g for _, g in loaded], sources=[_source(j) for j, _ in loaded])
+        out = batch(
+            [g for _, g in loaded],
+            sources=[_source(j) for j, _ in loaded],
+            chars=[j.char for j, _ in loaded],
+        )
         for (j, _), strokes in zip(loaded, out, strict=True):
             _write(j, strokes)
             results[j.name] = None

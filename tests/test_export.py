@@ -22,10 +22,10 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def glyph_strokes():
-    from calli.decompose import reference
+    from calli.decompose.methods import make
 
     glyph = next(g for g in load_set("kaiti200") if g.n_strokes == 8)
-    return glyph, reference.decompose(glyph.image, glyph.char, source=str(glyph.path))
+    return glyph, make("reference+fit")(glyph.image, char=glyph.char, source=str(glyph.path))
 
 
 def test_box_maps_a_square_canvas_onto_hanzi_writers_box():

@@ -65,11 +65,11 @@ def hanzi_writer_js() -> Path:
 def served(tmp_path_factory, hanzi_writer_js):
     """(base URL, folder, char, exported data) of a page animating an exported glyph."""
     from calli.bench.groundtruth import load_set
-    from calli.decompose import reference
+    from calli.decompose.methods import make
     from calli.export import hanzi_writer
 
     glyph = next(g for g in load_set("kaiti200") if g.n_strokes == 5)
-    strokes = reference.decompose(glyph.image, glyph.char)
+    strokes = make("reference+fit")(glyph.image, char=glyph.char)
     data = hanzi_writer(strokes)
     root = tmp_path_factory.mktemp("hw-page")
     shutil.copy(hanzi_writer_js, root / "hanzi-writer.min.js")

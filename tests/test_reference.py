@@ -11,7 +11,13 @@ import pytest
 from calli import refdata
 from calli.bench import percharacter as pc
 from calli.bench.groundtruth import load_set
-from calli.decompose import reference
+from calli.decompose.methods import make
+
+
+def decompose(grey, char, *, source=None, fit=True):
+    """The known-character method, as ``calli decompose --char`` runs it."""
+    return make("reference+fit" if fit else "reference")(grey, source=source, char=char)
+
 
 UMING = "/usr/share/fonts/truetype/arphic/uming.ttc"
 
@@ -43,7 +49,7 @@ def test_lookup():
 def test_reference_strokes_land_on_the_font_they_were_drawn_on(set_name):
     glyphs = load_set(set_name)[40::30]
     for g in glyphs:
-        s = reference.decompose(g.image, g.char, source=g.char)
+        s = decompose(g.image, g.char, source=g.char)
         assert s.provenance.method == "reference+fit"
         assert s.extra["reference"]["fallback"] is None
         r = pc.evaluate(s, g.medians, g.ink.shape)
@@ -70,7 +76,7 @@ def test_another_font_keeps_the_reference_count_and_order_and_covers_the_ink():
     used = 0
     for ch in "永和林回":  # in kaiti200 or train_5000; nothing here tunes anything
         grey = _uming(ch)
-        s = reference.decompose(grey, ch)
+        s = decompose(grey, ch)
         if s.provenance.method != "reference+fit":
             assert s.extra["reference"]["fallback"].startswith("low confidence")
             continue
@@ -87,9 +93,9 @@ def test_another_font_keeps_the_reference_count_and_order_and_covers_the_ink():
 
 def test_strokes_map_back_to_the_input_pixels():
     g = load_set("kaiti200")[100]
-    a = reference.decompose(g.image, g.char)
+    a = decompose(g.image, g.char)
     big = np.kron(g.image, np.ones((2, 2), np.float32))  # the same glyph at 512 px
-    b = reference.decompose(big, g.char)
+    b = decompose(big, g.char)
     assert b.canvas.width_px == 512 and len(a.strokes) == len(b.strokes)
     for sa, sb in zip(a.strokes, b.strokes, strict=True):
         pa, pb = np.array(sa.segments[0].p0), np.array(sb.segments[0].p0)
@@ -99,17 +105,17 @@ def test_strokes_map_back_to_the_input_pixels():
 def test_unknown_character_falls_back_silently(recwarn):
     grey = np.ones((64, 64), np.float32)
     grey[10:54, 28:36] = 0.0
-    s = reference.decompose(grey, "a")
+    s = decompose(grey, "a")
     assert s.provenance.method == "skeleton+fit"
     assert s.extra["reference"]["fallback"] == "no reference"
-    s = reference.decompose(grey, None, fit=False)
+    s = decompose(grey, None, fit=False)
     assert s.provenance.method == "skeleton"
     assert len(recwarn) == 0
 
 
 def test_the_wrong_character_falls_back_with_its_reason():
     g = next(x for x in load_set("kaiti200") if x.n_strokes == 1)  # a one-stroke glyph
-    s = reference.decompose(g.image, "龍")
+    s = decompose(g.image, "龍")
     assert s.provenance.method == "skeleton+fit"
     why = s.extra["reference"]["fallback"]
     assert why.startswith("low confidence"), why
@@ -118,7 +124,7 @@ def test_the_wrong_character_falls_back_with_its_reason():
 
 def test_without_fit_the_provenance_says_so():
     g = load_set("kaiti200")[120]
-    s = reference.decompose(g.image, g.char, fit=False)
+    s = decompose(g.image, g.char, fit=False)
     assert s.provenance.method == "reference"
     assert len(s.strokes) == g.n_strokes
     conf = s.extra["reference"]

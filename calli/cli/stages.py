@@ -37,14 +37,16 @@ def decompose(
         typer.Option("--output", "-o", help="Output file, - for stdout, or a folder for a batch."),
     ] = "-",
     method: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--method",
             "-m",
-            help="skeleton (classical) or model (learned), or a whole spec such as"
-            " model+fit+rules or model:WEIGHTS.",
+            help="skeleton (classical), model (learned) or reference (known characters), or a"
+            " whole spec such as model+fit+rules or model:WEIGHTS  \\[default: reference for"
+            " a known character (--char, --font), else skeleton]",
+            show_default=False,
         ),
-    ] = "skeleton",
+    ] = None,
     weights: Annotated[
         str | None,
         typer.Option("--weights", help="Model weights (.safetensors)  \\[default: shipped]"),
@@ -65,6 +67,20 @@ def decompose(
             "  \\[default: drawn]",
         ),
     ] = None,
+    char: Annotated[
+        str | None,
+        typer.Option(
+            "--char", help="The character the image shows: its reference strokes are used."
+        ),
+    ] = None,
+    reference: Annotated[
+        bool,
+        typer.Option(
+            "--reference/--no-reference",
+            help="Use a known character's reference strokes (hanzi-writer-data), falling back"
+            " to the skeleton where there are none or they do not fit.",
+        ),
+    ] = True,
     font: Annotated[
         Path | None,
         typer.Option("--font", help="Render glyphs from a font file or a folder of fonts."),
@@ -97,6 +113,13 @@ def decompose(
         from calli.io import check_output
         from calli.pipeline import spec_of
 
+        if char is not None and len(char) != 1:
+            raise UsageError(f"--char takes one character, not {char!r}")
+        if char is not None and font is not None:
+            raise UsageError("--char names the character of an image; --font knows its own")
+        known = char is not None or font is not None  # the character of each glyph is known
+        if method is None:
+            method = "reference" if known and reference else "skeleton"
         # A bare method name is fitted unless --no-fit; a spec string says it all itself.
         bare = "+" not in method
         spec = spec_of(method, weights, fit if fit is not None else (True if bare else None), order)
@@ -124,7 +147,7 @@ def decompose(
                 from calli.io import read_image
 
                 grey, source = read_image(inputs[0]), inputs[0]
-            char = text if single_font else None
+            char = text if single_font else char
             steps = None
             if rerun:  # with the model, its steps too
                 strokes, steps = run.trace(grey, source=source, char=char)
@@ -160,10 +183,31 @@ def decompose(
             f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
             f"{len(report.failed)} failed → {out}"
         )
+        if spec.method == "reference":
+            log(_reference_summary([j.out for j in jobs]))
         if report.failed:
             for name, why in report.failed:
                 sys.stderr.write(f"  failed: {name}: {why}\n")
             raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
+
+
+def _reference_summary(outputs: list[Path]) -> str:
+    """How many glyphs got their reference strokes, how many fell back and why."""
+    import json
+    from collections import Counter
+
+    kinds: Counter = Counter()
+    for path in outputs:
+        try:
+            why = json.loads(path.read_text(encoding="utf-8"))["provenance"].get("fallback")
+        except (OSError, ValueError, KeyError):
+            continue  # failed glyphs are listed apart
+        kinds["reference" if why is None else why.split(":")[1].strip()] += 1
+    ref = kinds.pop("reference", 0)
+    rest = ", ".join(f"{n} {why}" for why, n in kinds.most_common())
+    return f"known characters: {ref} with reference strokes" + (
+        f", fell back to the skeleton: {rest}" if rest else ""
+    )
 
 
 def _run_with_progress(jobs, spec, workers, resume):

@@ -53,6 +53,8 @@ class FinishRecipe:
     snap: bool = False  # move strokes onto the medial axis first
     prune_px: int = 0  # drop strokes adding fewer own glyph px than this (0: keep all)
     join: bool = False  # join consecutive strokes across a gap inside the ink
+    add_strokes: bool = True  # the ink guarantee may add strokes (False: only lengthen them)
+    fitted: bool = False  # the method fitted its strokes itself: the finish does not again
 
 
 def ink_coverage(strokes: Strokes, mask: np.ndarray) -> float:
@@ -199,11 +201,14 @@ def _bridge(a, b) -> tuple:
     return (Segment(a.p2, mid, b.p0, a.w1, b.w0),)
 
 
-def guarantee_ink(work: Strokes, mask: np.ndarray, min_px: int = GUARANTEE_PX) -> Strokes:
+def guarantee_ink(
+    work: Strokes, mask: np.ndarray, min_px: int = GUARANTEE_PX, add: bool = True
+) -> Strokes:
     """``work`` plus skeleton strokes for every piece of ink it leaves uncovered (see module).
 
     A piece that continues one of the strokes (from one of its ends, the same way) lengthens
-    that stroke; the others become strokes of their own, placed by the writing rules.
+    that stroke; the others become strokes of their own, placed by the writing rules (unless
+    ``add`` is False: a method whose stroke count is known keeps it).
     """
     from calli.decompose.skeleton import decompose_skeleton
 
@@ -213,7 +218,7 @@ def guarantee_ink(work: Strokes, mask: np.ndarray, min_px: int = GUARANTEE_PX) -
     pieces = [s for s in decompose_skeleton(missing) if s.segments]
     strokes = list(work.strokes)
     added = [p for p in pieces if not _continue(strokes, p)]
-    return replace(work, strokes=tuple(insert_by_rules(strokes, added)))
+    return replace(work, strokes=tuple(insert_by_rules(strokes, added if add else [])))
 
 
 def by_rules(work: Strokes) -> Strokes:
@@ -238,6 +243,7 @@ def finish(
     *,
     weights_id: str | None = None,
     source: str | None = None,
+    extra: dict | None = None,
 ) -> Strokes:
     """Proposed strokes (working px) → the finished strokes in the input's px (see module)."""
     from calli.decompose.fit import fit_strokes, snap_to_axis
@@ -254,8 +260,8 @@ def finish(
     work = Strokes(Canvas(mask.shape[1], mask.shape[0]), tuple(strokes))
     if recipe.join:
         work = join_false_breaks(work, mask)
-    work = guarantee_ink(work, mask)
-    if spec.fit:
+    work = guarantee_ink(work, mask, add=recipe.add_strokes)
+    if spec.fit and not recipe.fitted:
         work = fit_strokes(work, mask)
     if spec.order == "rules":
         work = by_rules(work)
@@ -267,4 +273,5 @@ def finish(
         provenance=Provenance(
             method=spec.name, weights=weights_id, source=source, ink_coverage=round(coverage, 4)
         ),
+        extra=dict(extra or {}),
     )

@@ -125,9 +125,54 @@ class ModelDecomposer(_Method):
         return out[0], steps[0]
 
 
+class ReferenceDecomposer(_Method):
+    """Known characters (:mod:`calli.decompose.reference`): the reference's strokes laid onto
+    the glyph, fitted there; the finish may lengthen a stroke to cover ink but never adds one.
+
+    A glyph whose character has no reference, or whose registration is not trusted, gets the
+    skeleton with the same fit instead; its provenance names that method and says why in
+    ``fallback`` ("no reference" is the quiet case), and ``extra["reference"]`` keeps the
+    confidence figures.
+    """
+
+    recipe = FinishRecipe(add_strokes=False, fitted=True)
+
+    def __init__(self, spec: DecomposeSpec) -> None:
+        super().__init__(spec)
+        self.instead = SkeletonDecomposer(DecomposeSpec("skeleton", fit=spec.fit))
+
+    def __call__(
+        self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
+    ) -> Strokes:
+        from dataclasses import replace
+
+        from calli.decompose import reference
+        from calli.refdata import lookup
+
+        ref = lookup(char) if char else None
+        info: dict = {"char": char}
+        if ref is not None:
+            prep = prepare(grey)
+            work, conf = reference.decompose_reference(prep, ref, fit=self.spec.fit)
+            info.update(conf.as_dict())
+            why = conf.problem()
+            if why is None:
+                extra = {"reference": {**info, "fallback": None}}
+                return finish(
+                    list(work.strokes), prep, self.spec, self.recipe, source=source, extra=extra
+                )
+            info["fallback"] = f"low confidence: {why}"
+        else:
+            info["fallback"] = "no reference"
+        out = self.instead(grey, source=source)
+        prov = replace(out.provenance, fallback=f"reference: {info['fallback']}")
+        return replace(out, provenance=prov, extra={**out.extra, "reference": info})
+
+
 _CLASSES: dict[str, type[_Method]] = {
     "skeleton": SkeletonDecomposer,
     "model": ModelDecomposer,
+    "reference": ReferenceDecomposer,
 }
 
 

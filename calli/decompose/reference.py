@@ -45,11 +45,11 @@ glyph. A wrong character that passes draws that character's strokes: ``--char`` 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph
+from calli.formats import Canvas, Segment, Stroke, Strokes
 
 GLOBAL_ITERS = 12
 STROKE_ITERS = 6
@@ -430,38 +430,3 @@ def decompose_reference(prep, ref, fit: bool = True) -> tuple[Strokes, Confidenc
 
         work = fit_strokes(work, prep.mask)
     return work, confidence(work, prep.mask, reg.residual_px)
-
-
-def decompose(
-    grey: np.ndarray, char: str | None, *, source: str | None = None, fit: bool = True
-) -> Strokes:
-    """Glyph image of a known character → its reference strokes with the glyph's geometry.
-
-    Falls back to :func:`calli.decompose.skeleton.decompose` when ``char`` has no reference or
-    the registration is not trusted; ``extra["reference"]`` records the confidence and why.
-    """
-    from calli.decompose.preprocess import map_strokes_back, prepare
-    from calli.refdata import lookup
-
-    ref = lookup(char) if char else None
-    info: dict = {"char": char}
-    if ref is not None:
-        prep = prepare(grey)
-        work, conf = decompose_reference(prep, ref, fit)
-        info.update(conf.as_dict())
-        why = conf.problem()
-        if why is None:
-            out = map_strokes_back(work, prep.transform, prep.canvas)
-            return replace(
-                out,
-                glyph_png=encode_glyph(prep.ink),
-                provenance=Provenance(METHOD if fit else "reference", source=source),
-                extra={"reference": {**info, "fallback": None}},
-            )
-        info["fallback"] = f"low confidence: {why}"
-    else:
-        info["fallback"] = "no reference"
-    from calli.decompose.skeleton import decompose as skeleton
-
-    out = skeleton(grey, source=source, fit=fit)
-    return replace(out, extra={**out.extra, "reference": info})

@@ -6,7 +6,9 @@ The string form is ``METHOD[+fit][+ORDER][:WEIGHTS]``:
 * ``skeleton+fit`` — the same, its geometry fitted to the glyph (the default);
 * ``model+fit`` — the paper's CNN-LSTM, in the order it drew the strokes;
 * ``model+fit+rules`` — the same strokes, put in the writing rules' order;
-* ``model+fit:path/to/weights.safetensors`` — another model's weights.
+* ``model+fit:path/to/weights.safetensors`` — another model's weights;
+* ``reference+fit`` — a known character's reference strokes (hanzi-writer-data) registered onto
+  the glyph, in the reference's count and order (falls back to ``skeleton+fit``).
 
 ``str(DecomposeSpec.parse(text))`` gives the canonical form back (``skeleton+rules`` prints as
 ``skeleton``: the rules are the skeleton's own order). The CLI options, batch workers, ``calli
@@ -21,7 +23,7 @@ from dataclasses import dataclass, replace
 from calli.errors import UsageError
 
 #: Methods and the order each draws its strokes in when no order is asked for.
-NATURAL_ORDER = {"skeleton": "rules", "model": "drawn"}
+NATURAL_ORDER = {"skeleton": "rules", "model": "drawn", "reference": "reference"}
 #: Methods that take weights.
 WEIGHTED = {"model"}
 ORDERS = ("drawn", "rules")
