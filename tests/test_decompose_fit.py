@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
-import torch
 from scipy.ndimage import distance_transform_edt
 
 from calli.bench.metrics import iou
-from calli.decompose.fit import _pairs, fit_strokes, signed_distance, snap_to_axis
+from calli.decompose import fit
+from calli.decompose.fit import fit_strokes, reach_pairs, signed_distance, snap_to_axis
 from calli.formats import Canvas, Segment, Stroke, Strokes
 from calli.render import ink
 
@@ -20,6 +23,18 @@ def _bar(h: int = 64, y0: int = 26, y1: int = 38, x0: int = 10, x1: int = 54) ->
 
 def _line(y: float, x0: float, x1: float, w: float) -> Stroke:
     return Stroke((Segment((x0, y), ((x0 + x1) / 2, y), (x1, y), w, w),))
+
+
+def _curvy() -> Strokes:
+    """Two strokes, one of two curved segments, roughly on the bar."""
+    s1 = Stroke(
+        (
+            Segment((14.0, 30.0), (22.0, 27.0), (30.0, 31.0), 7.0, 9.0),
+            Segment((30.0, 31.0), (38.0, 35.0), (47.0, 33.0), 9.0, 6.0),
+        )
+    )
+    s2 = Stroke((Segment((33.0, 20.0), (34.0, 30.0), (33.5, 41.0), 5.0, 4.0),))
+    return Strokes(Canvas(64, 64), (s1, s2))
 
 
 def test_snap_moves_an_offset_stroke_onto_the_axis_and_to_the_ends():
@@ -38,22 +53,56 @@ def test_snap_drops_a_stroke_off_the_ink():
 
 
 def test_signed_distance_of_a_straight_segment():
-    pts = torch.tensor([[[10.0, 10.0], [15.0, 10.0], [20.0, 10.0]]])  # (1, S=3, 2)
-    rad = torch.full((1, 3), 2.0)
-    px = torch.tensor([15.0, 15.0, 25.0, 10.0])
-    py = torch.tensor([10.0, 13.0, 10.0, 7.0])
-    sd = signed_distance(pts, rad, torch.zeros(4, dtype=torch.long), px, py)
-    assert torch.allclose(sd, torch.tensor([2.0, -1.0, -3.0, -1.0]), atol=1e-4)
+    pts = np.array([[10.0, 10.0], [12.5, 10.0], [15.0, 10.0], [17.5, 10.0], [20.0, 10.0]])
+    rad = np.full(5, 2.0)
+    # pixel centres (15, 10), (15, 13), (25, 10), (10, 7), (13, 10.5)
+    x, y = np.array([14.5, 14.5, 24.5, 9.5, 12.5]), np.array([9.5, 12.5, 9.5, 6.5, 10.0])
+    sd, piece = signed_distance(pts, rad, np.array([5]), x, y)
+    assert np.allclose(sd, [2.0, -1.0, -3.0, -1.0, 1.5], atol=1e-4)
+    assert piece[2] == 3 and piece[3] == 0  # beyond the end: the last piece; at the start: first
 
 
-def test_pairs_cover_each_box_once():
-    pts = torch.tensor([[[5.0, 5.0], [9.0, 5.0]], [[30.0, 30.0], [30.0, 40.0]]])
-    rad = torch.tensor([[1.0, 1.0], [2.0, 2.0]])
-    seg, x, y = _pairs(pts, rad, 64, 64, margin=1.0)
-    for i in range(2):
-        xs, ys = x[seg == i], y[seg == i]
-        n = (xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1)
-        assert len(xs) == n and len(set(zip(xs.tolist(), ys.tolist(), strict=True))) == n
+def test_reach_pairs_hold_every_pixel_near_a_segment_once():
+    strokes = _curvy()
+    knots, widths, ctrl, seg_a = fit._flatten(strokes)
+    pts, rad = fit.sample_segments(
+        np.array(knots), np.array(ctrl), np.array(widths) / 2, np.array(seg_a)
+    )
+    seg, x, y, counts = reach_pairs(pts, rad, 64, 64, margin=3.0)
+    assert counts.sum() == len(seg) and (np.diff(seg) >= 0).all()  # segment by segment
+    got = set(zip(seg.tolist(), x.tolist(), y.tolist(), strict=True))
+    assert len(got) == len(seg)  # no pair twice
+    # every pixel of the image whose signed distance to a segment is ≥ −3 is listed with it
+    yy, xx = np.mgrid[0:64, 0:64]
+    for i in range(len(counts)):
+        one = slice(i * fit.SAMPLES, (i + 1) * fit.SAMPLES)
+        sd, _ = signed_distance(pts[one], rad[one], np.array([64 * 64]), xx.ravel(), yy.ravel())
+        hit = sd >= -3
+        xs, ys = xx.ravel()[hit].tolist(), yy.ravel()[hit].tolist()
+        near = {(i, a, b) for a, b in zip(xs, ys, strict=True)}
+        assert near <= got
+
+
+def test_the_gradient_matches_finite_differences():
+    strokes, mask = _curvy(), _bar()
+    knots, widths, ctrl, seg_a = fit._flatten(strokes)
+    kk, cc, a = np.array(knots, float), np.array(ctrl, float), np.array(seg_a)
+    rr = np.array(widths, float) / 2
+    band = fit._band(*fit.sample_segments(kk, cc, rr, a), mask)  # the band stays fixed
+    start = (kk + 0.3, cc - 0.2)  # so that the pull has a gradient too
+    _, grads = fit.objective(kk, cc, rr, a, band, mask.size, start)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        d = [rng.normal(size=p.shape) for p in (kk, rr, cc)]
+        eps = 1e-5
+
+        def at(s, d=d):
+            k, r, c = (p + s * dp for p, dp in zip((kk, rr, cc), d, strict=True))
+            return fit.objective(k, c, r, a, band, mask.size, start)[0]
+
+        numeric = (at(eps) - at(-eps)) / (2 * eps)
+        analytic = sum(float((g * dp).sum()) for g, dp in zip(grads, d, strict=True))
+        assert abs(numeric - analytic) <= 1e-4 * abs(analytic) + 1e-9, (numeric, analytic)
 
 
 def test_fit_improves_a_misplaced_thin_stroke_and_keeps_the_strokes():
@@ -64,9 +113,16 @@ def test_fit_improves_a_misplaced_thin_stroke_and_keeps_the_strokes():
     after = iou(mask, ink(out) >= 0.5)
     assert after > before + 0.1 and after > 0.8
     assert [len(s.segments) for s in out.strokes] == [1, 1]
-    for s in out.strokes:  # segments of a stroke stay joined
-        for a, b in zip(s.segments, s.segments[1:], strict=False):
-            assert a.p2 == b.p0
+
+
+def test_fit_keeps_multi_segment_strokes_joined_and_lowers_the_loss():
+    mask = _bar()
+    start = _curvy()
+    out = fit_strokes(start, mask)
+    for s in out.strokes:
+        for p, q in zip(s.segments, s.segments[1:], strict=False):
+            assert p.p2 == q.p0 and p.w1 == q.w0
+    assert iou(mask, ink(out) >= 0.5) > iou(mask, ink(start) >= 0.5)
 
 
 def test_fit_with_no_strokes_or_no_iterations_is_the_identity():
@@ -75,3 +131,19 @@ def test_fit_with_no_strokes_or_no_iterations_is_the_identity():
     assert fit_strokes(empty, mask) is empty
     one = Strokes(Canvas(64, 64), (_line(30.0, 16.0, 48.0, 6.0),))
     assert fit_strokes(one, mask, iters=0) is one
+
+
+def test_a_one_glyph_decompose_never_imports_torch(tmp_path):
+    """The default method (skeleton + fit) runs without torch: it costs ~1 s to import."""
+    from calli.resources import data_dir
+
+    glyph = sorted((data_dir() / "examples").glob("*.png"))[0]
+    code = (
+        "import sys\n"
+        "from calli.cli import main\n"
+        f"sys.argv = ['calli', 'decompose', {str(glyph)!r}, '-o', {str(tmp_path / 's.json')!r}]\n"
+        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        "assert 'torch' not in sys.modules, 'torch was imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert (tmp_path / "s.json").exists()

@@ -8,30 +8,38 @@ unsupervised (the glyph image is the only input):
     Each centreline sample moves along its normal to the nearest ridge of the glyph's distance
     transform (the medial axis), the offsets are smoothed along the stroke, samples off the ink
     at either end are dropped, free ends are continued to the ink's edge, and the polyline is
-    refitted with widths 2·DT (:func:`calli.decompose.skeleton.fit`).
+    refitted with widths 2·DT (:func:`calli.decompose.polyline.fit_polyline`).
 ``fit_strokes``
     Test-time optimisation: every knot, control point and knot width of the strokes is moved by
     Adam to minimise the squared difference between a soft rendering and the glyph, with a small
     pull toward the start. The rendering is the same variable-width sweep that
     :func:`calli.render.ink` draws, as a signed distance field with a sigmoid edge
-    (``sigma_px``), evaluated only in a band of ``BAND_PX`` around each segment's edge: pixels
+    (``SIGMA_PX``), evaluated only in a band of ``BAND_PX`` around each segment's edge: pixels
     deeper inside any stroke are fixed at full ink, and pixels farther out have no gradient.
     The band is recomputed every ``REFRESH`` iterations, which keeps the cost proportional to
     the strokes' outline rather than their area.
 
+The optimisation is plain NumPy in float32 with its gradient written out (no torch: importing
+torch alone cost a one-glyph call ~1 s). Between two refreshes each band pixel is tied to one
+piece of one segment, so a step is a handful of flat array operations over the band's
+(segment, pixel) pairs, summed per pixel with ``bincount`` and per piece with ``reduceat``
+(the pairs are kept sorted by piece). The candidate pixels of a refresh are found row by row
+(:func:`reach_pairs`), not from each segment's bounding box. It computes what the earlier torch
+version computed (the same loss, the same Adam): on the 200 benchmark glyphs the two agree to
+1e-3 px, at a fifth of the time (docs/performance.md).
+
 On the 200-glyph benchmark (``calli bench``) the fit takes the model's Chamfer distance from
 1.05 to 0.80 px (IoU 0.913 → 0.933) and the skeleton's from 1.13 to 0.66 px (IoU 0.906 →
-0.944), for ~55 ms per glyph on one thread. Strokes keep their number and order.
+0.944). Strokes keep their number and order.
 
 Coordinates are the mask's continuous px: pixel (i, j) has its centre at (j + 0.5, i + 0.5).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 
 from calli.formats import Segment, Stroke, Strokes
 from calli.geometry import sample_stroke
@@ -47,6 +55,11 @@ PULL = 0.0025  # weight of the pull toward the starting points
 SNAP_REACH = 1.5  # snap: search the normal this many half-widths (at least 3 px) each way
 SNAP_MAX_PX = 8.0  # snap: never farther than this
 SNAP_SMOOTH = 5  # snap: moving average of the offsets along the stroke, samples
+COV_MAX = 1 - 1e-4  # a pair's coverage is capped below 1, so ∏(1 − cov) stays invertible
+
+F32 = np.float32
+_T = np.linspace(0, 1, SAMPLES, dtype=F32)  # (S,) sample parameters
+_B = np.stack([(1 - _T) ** 2, 2 * (1 - _T) * _T, _T**2])  # (3, S) Bézier weights
 
 
 # --------------------------------------------------------------------------- snap
@@ -103,82 +116,197 @@ def snap_to_axis(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> Stroke | N
 # --------------------------------------------------------------------------- optimise
 
 
-def _curve(knots, ctrl, radii, a, b, t):
-    """Sample every segment: (N, S, 2) points and (N, S) radii."""
-    p0, p2 = knots[a], knots[b]  # (N, 2)
-    r0, r2 = radii[a].clamp_min(0.5), radii[b].clamp_min(0.5)  # (N,)
-    tt = t.view(1, -1, 1)
-    pts = (1 - tt) ** 2 * p0[:, None] + 2 * (1 - tt) * tt * ctrl[:, None] + tt**2 * p2[:, None]
-    return pts, r0[:, None] + (r2 - r0)[:, None] * t[None]
+def sample_segments(
+    knots: np.ndarray, ctrl: np.ndarray, radii: np.ndarray, a: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every segment's ``SAMPLES`` points and radii, segment by segment: (N·S, 2), (N·S,).
 
-
-def nearest_piece(
-    pts: torch.Tensor, rad: torch.Tensor, seg: torch.Tensor, px: torch.Tensor, py: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """For M (segment, pixel) pairs: radius − distance to the segment's swept centreline, and
-    which of its S-1 pieces is nearest: (M,), (M,).
-
-    Positive inside the stroke. ``pts`` (N, S, 2), ``rad`` (N, S); ``seg`` (M,) segment index,
-    ``px``, ``py`` (M,) pixel centres.
+    Segment i runs from knot ``a[i]`` through control point ``ctrl[i]`` to knot ``a[i] + 1``;
+    radii below 0.5 px count as 0.5 (as the renderer's minimum width does).
     """
-    a, b = pts[seg, :-1], pts[seg, 1:]  # (M, S-1, 2)
-    ra, rb = rad[seg, :-1], rad[seg, 1:]
-    ax, ay = a[..., 0], a[..., 1]
-    abx, aby = b[..., 0] - ax, b[..., 1] - ay
-    apx, apy = px[:, None] - ax, py[:, None] - ay
-    u = ((apx * abx + apy * aby) / (abx * abx + aby * aby).clamp_min(1e-6)).clamp(0, 1)
-    dx, dy = apx - u * abx, apy - u * aby
-    sd, piece = (ra + u * (rb - ra) - (dx * dx + dy * dy + 1e-8).sqrt()).max(-1)
-    return sd, piece
+    b = a + 1
+    pts = (
+        _B[0, None, :, None] * knots[a][:, None]
+        + _B[1, None, :, None] * ctrl[:, None]
+        + _B[2, None, :, None] * knots[b][:, None]
+    )  # (N, S, 2)
+    r0, r2 = np.maximum(radii[a], 0.5), np.maximum(radii[b], 0.5)  # (N,)
+    rad = r0[:, None] + (r2 - r0)[:, None] * _T[None]  # (N, S)
+    return pts.reshape(-1, 2), rad.reshape(-1)
+
+
+def reach_pairs(
+    pts: np.ndarray, rad: np.ndarray, h: int, w: int, margin: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every (segment, pixel) pair whose pixel centre may lie within a segment's radius plus
+    ``margin`` of its centreline: segment, x, y (M,) listed segment by segment, row by row,
+    and the number of pairs of each segment (N,).
+
+    A superset, found row by row: a point within r + margin of a piece is within
+    √((r + margin)² + (piece/2)²) of one of the piece's samples, so each row of a segment takes
+    the pixels between the leftmost and rightmost of its samples' discs of that radius. About
+    30% fewer pairs than the segment's bounding box, for the same pairs in the band.
+    """
+    p = pts.reshape(-1, SAMPLES, 2)  # (N, S, 2)
+    rs = rad.reshape(-1, SAMPLES)
+    n = len(p)
+    piece = np.sqrt(((p[:, 1:] - p[:, :-1]) ** 2).sum(-1)).max(1)  # (N,) longest piece
+    reach = np.sqrt((rs.max(1) + margin) ** 2 + (piece / 2) ** 2) + 0.5  # (N,)
+    y0 = np.maximum(np.floor(p[:, :, 1].min(1) - reach), 0).astype(np.int32)
+    y1 = np.minimum(np.ceil(p[:, :, 1].max(1) + reach), h - 1).astype(np.int32)
+    rows = int((y1 - y0 + 1).max())
+    yy = y0[:, None] + np.arange(rows, dtype=np.int32)  # (N, R)
+    dy = (yy + 0.5)[:, :, None] - p[:, None, :, 1]  # (N, R, S)
+    half2 = reach[:, None, None] ** 2 - dy * dy
+    half = np.sqrt(np.maximum(half2, 0))
+    xs = p[:, None, :, 0]
+    lo = np.where(half2 >= 0, xs - half, np.inf).min(2)  # (N, R) leftmost reach, continuous px
+    hi = np.where(half2 >= 0, xs + half, -np.inf).max(2)
+    xlo = np.maximum(np.ceil(lo - 0.5), 0)  # the first pixel whose centre is right of lo
+    xhi = np.minimum(np.floor(hi - 0.5), w - 1)
+    live = (yy <= y1[:, None]) & (xhi >= xlo)
+    cnt = np.where(live, xhi - xlo + 1, 0).astype(np.int32).ravel()  # (N·R,) pixels per row
+    m = int(cnt.sum())
+    row = np.repeat(np.arange(cnt.size, dtype=np.int32), cnt)  # (M,) which (segment, row)
+    first = np.repeat(np.cumsum(cnt) - cnt, cnt)
+    x = np.repeat(np.where(live, xlo, 0).astype(np.int32).ravel(), cnt) + (np.arange(m) - first)
+    return row // rows, x.astype(np.int32), yy.ravel()[row], cnt.reshape(n, rows).sum(1)
 
 
 def signed_distance(
-    pts: torch.Tensor, rad: torch.Tensor, seg: torch.Tensor, px: torch.Tensor, py: torch.Tensor
-) -> torch.Tensor:
-    """Radius − distance to the swept centreline for M (segment, pixel) pairs (M,): see
-    :func:`nearest_piece`."""
-    return nearest_piece(pts, rad, seg, px, py)[0]
+    pts: np.ndarray, rad: np.ndarray, counts: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Radius − distance to a segment's swept centreline for pixels listed segment by segment
+    (``counts`` per segment, as :func:`reach_pairs` lists them), and which of its S-1 pieces
+    is nearest: (M,), (M,). Positive inside the stroke; pixel centres are (x + ½, y + ½)."""
+    p = pts.reshape(-1, SAMPLES, 2)  # (N, S, 2)
+    rs = rad.reshape(-1, SAMPLES)
+    a, ab = p[:, :-1], p[:, 1:] - p[:, :-1]  # (N, S-1, 2)
+    inv = 1 / np.maximum((ab * ab).sum(-1), 1e-6)
+    per_piece = np.stack(
+        [a[..., 0], a[..., 1], ab[..., 0], ab[..., 1], inv, rs[:, :-1], rs[:, 1:] - rs[:, :-1]]
+    ).astype(pts.dtype)  # (7, N, S-1)
+    ax, ay, abx, aby, iv, ra, dr = np.repeat(per_piece, counts, axis=1)  # 7 × (M, S-1)
+    apx = (x + 0.5).astype(pts.dtype)[:, None] - ax
+    apy = (y + 0.5).astype(pts.dtype)[:, None] - ay
+    u = apx * abx  # in place from here: the arrays are the refresh's largest
+    u += apy * aby
+    u *= iv
+    np.clip(u, 0, 1, out=u)
+    apx -= u * abx
+    apy -= u * aby
+    apx *= apx
+    apy *= apy
+    apx += apy
+    apx += 1e-8
+    dist = np.sqrt(apx, out=apx)
+    u *= dr
+    u += ra
+    u -= dist  # (M, S-1) radius − distance, per piece
+    piece = u.argmax(1)
+    return u[np.arange(len(u)), piece], piece
 
 
-def piece_distance(
-    pts: torch.Tensor,
-    rad: torch.Tensor,
-    seg: torch.Tensor,
-    piece: torch.Tensor,
-    px: torch.Tensor,
-    py: torch.Tensor,
-) -> torch.Tensor:
-    """Radius − distance to one given piece of each pair's segment (M,): differentiable.
+@dataclass(frozen=True)
+class _Band:
+    """The pairs a refresh keeps, sorted by piece: what every step until the next one uses."""
 
-    Between two refreshes of the band the piece nearest a pixel is taken as fixed, so each
-    iteration differentiates through one piece per pair instead of all S-1 of them.
+    px: np.ndarray  # (M,) pixel centre x, px
+    py: np.ndarray  # (M,) ... and y
+    pixel: np.ndarray  # (M,) which band pixel (index into target)
+    target: np.ndarray  # (P,) the glyph at each band pixel, 0 or 1
+    piece: np.ndarray  # (Q,) the pieces in the band, as the sample index of their start
+    starts: np.ndarray  # (Q,) where each piece's pairs start
+    counts: np.ndarray  # (Q,) how many pairs it has
+    const: int  # the loss's constant part: solid pixels off the glyph, glyph pixels left out
+
+
+def _band(pts: np.ndarray, rad: np.ndarray, mask: np.ndarray) -> _Band:
+    h, w = mask.shape
+    seg, x, y, counts = reach_pairs(pts, rad, h, w, BAND_PX)
+    sd, piece = signed_distance(pts, rad, counts, x, y)
+    flat = y * w + x
+    solid = np.zeros(h * w, bool)
+    solid[flat[sd > BAND_PX]] = True
+    keep = (np.abs(sd) <= BAND_PX) & ~solid[flat]
+    q = seg[keep] * SAMPLES + piece[keep]
+    order = np.argsort(q, kind="stable")
+    q, flat = q[order], flat[keep][order]
+    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+    pix, pixel = np.unique(flat, return_inverse=True)
+    ink = mask.reshape(-1)
+    const = int((solid & ~ink).sum() + (ink & ~solid).sum() - ink[pix].sum())
+    return _Band(
+        px=(x[keep][order] + 0.5).astype(pts.dtype),
+        py=(y[keep][order] + 0.5).astype(pts.dtype),
+        pixel=pixel,
+        target=ink[pix].astype(pts.dtype),
+        piece=q[starts],
+        starts=starts,
+        counts=np.diff(np.r_[starts, len(q)]),
+        const=const,
+    )
+
+
+def _loss_grad(
+    pts: np.ndarray, rad: np.ndarray, band: _Band, size: int
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """The picture term of the loss, Σ(union − glyph)² / size, and its gradient with respect to
+    the samples' points and radii: (N·S, 2), (N·S,).
+
+    ``union`` is 1 − ∏(1 − cov) over a pixel's pairs, ``cov`` the sigmoid of the signed
+    distance to the pair's piece over ``SIGMA_PX``; solid pixels are 1 and match the glyph's
+    ink or not whatever the strokes do (a constant), pixels outside the band are 0.
     """
-    a, b = pts[seg, piece], pts[seg, piece + 1]  # (M, 2)
-    ra, rb = rad[seg, piece], rad[seg, piece + 1]  # (M,)
-    abx, aby = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    apx, apy = px - a[:, 0], py - a[:, 1]
-    u = ((apx * abx + apy * aby) / (abx * abx + aby * aby).clamp_min(1e-6)).clamp(0, 1)
+    q, cnt = band.piece, band.counts
+    pa, pb, ra_q = pts[q], pts[q + 1], rad[q]  # (Q, 2), (Q, 2), (Q,)
+    ab_q = pb - pa
+    len2 = (ab_q * ab_q).sum(1)
+    ax, ay = np.repeat(pa[:, 0], cnt), np.repeat(pa[:, 1], cnt)  # (M,) each
+    abx, aby = np.repeat(ab_q[:, 0], cnt), np.repeat(ab_q[:, 1], cnt)
+    den = np.repeat(np.maximum(len2, 1e-6), cnt)
+    ra, dr = np.repeat(ra_q, cnt), np.repeat(rad[q + 1] - ra_q, cnt)
+    apx, apy = band.px - ax, band.py - ay
+    t = (apx * abx + apy * aby) / den  # projection on the piece, unclamped
+    u = np.clip(t, 0, 1)
     dx, dy = apx - u * abx, apy - u * aby
-    return ra + u * (rb - ra) - (dx * dx + dy * dy + 1e-8).sqrt()
+    dist = np.sqrt(dx * dx + dy * dy + 1e-8)
+    cov = 1 / (1 + np.exp((dist - ra - u * dr) / SIGMA_PX))  # sigmoid(sd / σ)
+    c = np.minimum(cov, COV_MAX)
+    free = np.exp(np.bincount(band.pixel, np.log(1 - c))).astype(pts.dtype)  # (P,) ∏(1 − c)
+    err = 1 - free - band.target
+    loss = float((err * err).sum()) + band.const
+    # d loss / d c = 2·err · ∏_{other pairs}(1 − c) = 2·err·free / (1 − c); 0 where capped
+    g_c = (2 / size) * (err * free)[band.pixel] / (1 - c)
+    g_sd = np.where(cov > COV_MAX, 0, g_c * cov * (1 - cov) / SIGMA_PX)  # (M,)
+    nx, ny = dx / dist, dy / dist
+    # sd = ra + u·dr − |ap − u·ab|, u the projection clamped to the piece. Through u: the
+    # radius term, and n·ab (zero in exact arithmetic, kept to round as autograd did)
+    g_t = np.where((t >= 0) & (t <= 1), g_sd * (dr + nx * abx + ny * aby), 0) / den
+    g_abx = g_sd * u * nx + g_t * (apx - 2 * t * abx)
+    g_aby = g_sd * u * ny + g_t * (apy - 2 * t * aby)
+    if (len2 < 1e-6).any():  # a degenerate piece: its length no longer enters the projection
+        flat_piece = np.repeat(len2 < 1e-6, cnt)
+        g_abx = np.where(flat_piece, g_sd * u * nx + g_t * apx, g_abx)
+        g_aby = np.where(flat_piece, g_sd * u * ny + g_t * apy, g_aby)
+    g_apx, g_apy = g_t * abx - g_sd * nx, g_t * aby - g_sd * ny
+
+    def per_piece(v: np.ndarray) -> np.ndarray:
+        return np.add.reduceat(v, band.starts)  # (Q,)
+
+    gbx, gby, grb = per_piece(g_abx), per_piece(g_aby), per_piece(g_sd * u)
+    g_pts = np.zeros_like(pts)
+    g_rad = np.zeros_like(rad)
+    np.add.at(g_pts, q, -np.stack([per_piece(g_apx) + gbx, per_piece(g_apy) + gby], 1))
+    np.add.at(g_pts, q + 1, np.stack([gbx, gby], 1))
+    np.add.at(g_rad, q, per_piece(g_sd) - grb)
+    np.add.at(g_rad, q + 1, grb)
+    return loss / size, g_pts, g_rad
 
 
-def _pairs(pts, rad, h: int, w: int, margin: float):
-    """Every (segment, pixel) pair within the segment's box grown by ``margin``: ragged, flat."""
-    lo = (pts.amin(1) - rad.amax(1, keepdim=True) - margin).floor().long()  # (N, 2)
-    hi = (pts.amax(1) + rad.amax(1, keepdim=True) + margin).ceil().long()
-    lo = torch.maximum(lo, torch.zeros_like(lo))
-    hi = torch.minimum(hi, torch.tensor([w - 1, h - 1]))
-    bw, bh = (hi[:, 0] - lo[:, 0] + 1).clamp_min(0), (hi[:, 1] - lo[:, 1] + 1).clamp_min(0)
-    n = bw * bh  # (N,)
-    seg = torch.repeat_interleave(torch.arange(len(n)), n)  # (M,)
-    start = torch.cumsum(n, 0) - n
-    local = torch.arange(int(n.sum())) - start[seg]
-    x = lo[seg, 0] + local % bw[seg]
-    y = lo[seg, 1] + local // bw[seg]
-    return seg, x, y
-
-
-def _flatten(strokes: Strokes):
+def _flatten(strokes: Strokes) -> tuple[list, list, list, list]:
+    """Knots (shared by consecutive segments of a stroke), their widths, control points, and
+    each segment's first knot."""
     knots, widths, ctrl, seg_a = [], [], [], []
     for st in strokes.strokes:
         knots.append(st.segments[0].p0)
@@ -191,80 +319,81 @@ def _flatten(strokes: Strokes):
     return knots, widths, ctrl, seg_a
 
 
+def objective(
+    knots: np.ndarray,
+    ctrl: np.ndarray,
+    radii: np.ndarray,
+    a: np.ndarray,
+    band: _Band,
+    size: int,
+    start: tuple[np.ndarray, np.ndarray],
+) -> tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The fit's loss and its gradient with respect to knots (K, 2), radii (K,) and control
+    points (N, 2): the picture term plus ``PULL`` × the mean squared move from ``start``
+    (knots, control points)."""
+    pts, rad = sample_segments(knots, ctrl, radii, a)
+    loss, g_pts, g_rad = _loss_grad(pts, rad, band, size)
+    g_pts = g_pts.reshape(-1, SAMPLES, 2)  # (N, S, 2)
+    g_rad = g_rad.reshape(-1, SAMPLES)
+    b = a + 1
+    g_knots = np.zeros_like(knots)
+    np.add.at(g_knots, a, np.einsum("s,nsd->nd", _B[0], g_pts))
+    np.add.at(g_knots, b, np.einsum("s,nsd->nd", _B[2], g_pts))
+    g_ctrl = np.einsum("s,nsd->nd", _B[1], g_pts)
+    g_radii = np.zeros_like(radii)  # the 0.5 px floor passes no gradient below it
+    np.add.at(g_radii, a, (g_rad * (1 - _T)).sum(1) * (radii[a] >= 0.5))
+    np.add.at(g_radii, b, (g_rad * _T).sum(1) * (radii[b] >= 0.5))
+    k0, c0 = start
+    loss += PULL * (float(((knots - k0) ** 2).mean()) + float(((ctrl - c0) ** 2).mean()))
+    g_knots += PULL * 2 * (knots - k0) / knots.size
+    g_ctrl += PULL * 2 * (ctrl - c0) / ctrl.size
+    return loss, (g_knots, g_radii, g_ctrl)
+
+
 def _adam_step(params, grads, moments, step: int, lr: float, b1=0.9, b2=0.999, eps=1e-8) -> None:
-    """One Adam update in place (Kingma & Ba). Written out because constructing
-    ``torch.optim.Adam`` imports torch._dynamo, ~0.9 s of a one-glyph CLI call."""
-    with torch.no_grad():
-        for p, g, (m, v) in zip(params, grads, moments, strict=True):
-            m.mul_(b1).add_(g, alpha=1 - b1)
-            v.mul_(b2).addcmul_(g, g, value=1 - b2)
-            den = (v / (1 - b2**step)).sqrt_().add_(eps)
-            p.addcdiv_(m, den, value=-lr / (1 - b1**step))
+    """One Adam update in place (Kingma & Ba)."""
+    for p, g, (m, v) in zip(params, grads, moments, strict=True):
+        m *= b1
+        m += (1 - b1) * g
+        v *= b2
+        v += (1 - b2) * g * g
+        p -= (lr / (1 - b1**step)) * m / (np.sqrt(v / (1 - b2**step)) + eps)
 
 
 def fit_strokes(strokes: Strokes, mask: np.ndarray, iters: int = ITERS) -> Strokes:
     """The strokes' geometry optimised against the boolean ink ``mask`` (H, W) in their px.
 
     A segment's start is taken to be the previous segment's end within a stroke (calli's
-    strokes are continuous), so strokes stay unbroken. Number and order are kept. Runs on one
-    torch thread: the tensors are small, and a second thread only adds contention (two batch
-    workers with two threads each ran ten times slower).
+    strokes are continuous), so strokes stay unbroken. Number and order are kept. One thread,
+    NumPy only.
     """
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        return _fit(strokes, mask, iters)
-    finally:
-        torch.set_num_threads(before)
-
-
-def _fit(strokes: Strokes, mask: np.ndarray, iters: int) -> Strokes:
     knots, widths, ctrl, seg_a = _flatten(strokes)
     if not ctrl or iters <= 0:
         return strokes
-    h, w = mask.shape
-    target = torch.from_numpy(mask.astype(np.float32)).view(-1)  # (H·W,)
-    k0 = torch.tensor(knots, dtype=torch.float32)  # (K, 2)
-    c0 = torch.tensor(ctrl, dtype=torch.float32)  # (N, 2)
-    kk, cc = k0.clone().requires_grad_(), c0.clone().requires_grad_()
-    rr = (torch.tensor(widths, dtype=torch.float32) / 2).requires_grad_()  # (K,) radii
-    a = torch.tensor(seg_a)
-    b = a + 1
+    mask = np.asarray(mask, bool)
+    start = np.array(knots, F32), np.array(ctrl, F32)  # (K, 2), (N, 2)
+    kk, cc = start[0].copy(), start[1].copy()
+    rr = np.array(widths, F32) / 2  # (K,) radii
+    a = np.array(seg_a)
     params = [kk, rr, cc]
-    moments = [(torch.zeros_like(p), torch.zeros_like(p)) for p in params]
-    t = torch.linspace(0, 1, SAMPLES)
-    ones = torch.ones(h * w)
+    moments = [(np.zeros_like(p), np.zeros_like(p)) for p in params]
     for it in range(iters):
-        pts, rad = _curve(kk, cc, rr, a, b, t)
         if it % REFRESH == 0:
-            with torch.no_grad():
-                seg_all, x_all, y_all = _pairs(pts, rad, h, w, BAND_PX)
-                sd, piece_all = nearest_piece(pts, rad, seg_all, x_all + 0.5, y_all + 0.5)
-                flat_all = y_all * w + x_all
-                solid = torch.zeros(h * w, dtype=torch.bool)
-                solid[flat_all[sd > BAND_PX]] = True
-                keep = (sd.abs() <= BAND_PX) & ~solid[flat_all]
-                seg, flat, piece = seg_all[keep], flat_all[keep], piece_all[keep]
-                px, py = x_all[keep] + 0.5, y_all[keep] + 0.5
-        cov = torch.sigmoid(piece_distance(pts, rad, seg, piece, px, py) / SIGMA_PX)  # (M,)
-        log_free = torch.zeros(h * w).index_add(0, flat, torch.log1p(-cov.clamp(max=1 - 1e-4)))
-        union = torch.where(solid, ones, 1 - torch.exp(log_free))
-        pull = ((kk - k0) ** 2).mean() + ((cc - c0) ** 2).mean()
-        loss = (union - target).pow(2).sum() / (h * w) + PULL * pull
-        grads = torch.autograd.grad(loss, params)
+            band = _band(*sample_segments(kk, cc, rr, a), mask)
+        _, grads = objective(kk, cc, rr, a, band, mask.size, start)
         lr = LR_PX + (LR_END - LR_PX) * it / max(iters - 1, 1)
         _adam_step(params, grads, moments, it + 1, lr)
-    kn, cn, rn = kk.detach().numpy(), cc.detach().numpy(), rr.detach().clamp_min(0.5).numpy()
+    rn = np.maximum(rr, 0.5)
     out, i = [], 0
     for st in strokes.strokes:
         segs = []
         for _ in st.segments:
-            ia, ib = int(a[i]), int(b[i])
+            ia, ib = int(a[i]), int(a[i]) + 1
             segs.append(
                 Segment(
-                    (float(kn[ia, 0]), float(kn[ia, 1])),
-                    (float(cn[i, 0]), float(cn[i, 1])),
-                    (float(kn[ib, 0]), float(kn[ib, 1])),
+                    (float(kk[ia, 0]), float(kk[ia, 1])),
+                    (float(cc[i, 0]), float(cc[i, 1])),
+                    (float(kk[ib, 0]), float(kk[ib, 1])),
                     float(2 * rn[ia]),
                     float(2 * rn[ib]),
                 )
