@@ -2,13 +2,21 @@
 
 A batch goes on past a bad item and reports every failure at the end. With ``resume`` an output
 that already exists and reads back as a valid calli.strokes file is skipped, so an interrupted
-run over a whole font continues where it stopped. Each output is written atomically.
+run over a whole font continues where it stopped.
+
+The jobs are cut into chunks (a font × a run of its characters, or a run of files), and an
+executor runs the chunks: in this process, in a local pool of processes, or on Ray
+(:mod:`calli.batch_ray`). Whatever runs a chunk returns each glyph's strokes as the file's
+bytes; only this process writes files, each atomically and once, in the order results arrive.
+So a worker that dies loses nothing but its chunk, which is run again, and nothing is written
+twice. A glyph that fails is listed, not retried; a chunk whose worker dies ``TRIES`` times
+is listed as failed too.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +24,19 @@ import numpy as np
 
 from calli.errors import CalliError, InputError
 from calli.io import IMAGE_SUFFIXES
+
+EXECUTORS = ("local", "ray")
+#: Glyphs a worker decomposes together: the model draws a chunk as one batch (several times
+#: faster per glyph than one at a time); the skeleton goes glyph by glyph either way.
+CHUNK = 16
+#: Runs of a chunk before its glyphs are listed as failed, when its worker keeps dying.
+TRIES = 3
+
+
+class Interrupted(CalliError):
+    """Ctrl-C during a batch: the workers are stopped; what was written stays."""
+
+    exit_code = 130
 
 
 @dataclass(frozen=True)
@@ -27,6 +48,7 @@ class Job:
     path: Path | None = None  # an image file …
     font: Path | None = None  # … or a character of a font
     char: str | None = None
+    size: int = 256  # a font glyph's size, px
 
 
 @dataclass
@@ -53,7 +75,7 @@ def image_jobs(inputs: list[Path], out_dir: Path) -> list[Job]:
 
 
 def font_jobs(
-    fonts: list[Path], chars_for: Callable[[Path], list[str]], out_dir: Path
+    fonts: list[Path], chars_for: Callable[[Path], list[str]], out_dir: Path, size: int = 256
 ) -> list[Job]:
     """Every requested character of every font; one sub-folder per font when there are several."""
     from calli.fonts import glyph_name
@@ -62,9 +84,8 @@ def font_jobs(
     for font in fonts:
         sub = out_dir / font.stem if len(fonts) > 1 else out_dir
         for ch in chars_for(font):
-            jobs.append(
-                Job(f"{font.name}:{ch}", sub / f"{glyph_name(ch)}.json", font=font, char=ch)
-            )
+            out = sub / f"{glyph_name(ch)}.json"
+            jobs.append(Job(f"{font.name}:{ch}", out, font=font, char=ch, size=size))
     return jobs
 
 
@@ -82,7 +103,7 @@ def _finished(out: Path) -> bool:
 _FONT_CACHE: dict[tuple[Path, int], object] = {}
 
 
-def load_job_image(job: Job, size: int = 256) -> np.ndarray:
+def load_job_image(job: Job, size: int | None = None) -> np.ndarray:
     """The job's glyph as float grey [0, 1]."""
     from calli.io import read_image
 
@@ -90,6 +111,7 @@ def load_job_image(job: Job, size: int = 256) -> np.ndarray:
         return read_image(job.path)
     from calli.fonts import _load_font, covered_chars, render_glyph
 
+    size = job.size if size is None else size
     key = (job.font, size)
     if key not in _FONT_CACHE:
         _FONT_CACHE[key] = (_load_font(job.font, size), covered_chars(job.font))
@@ -99,72 +121,94 @@ def load_job_image(job: Job, size: int = 256) -> np.ndarray:
     return render_glyph(font, job.char, size)
 
 
-def _source(job: Job) -> str:
+def source_name(job: Job) -> str:
+    """What the strokes' provenance names as their source."""
     return str(job.path) if job.path else f"{job.font.name}:{job.char}"
 
 
-# A worker process keeps its own decomposer (and its model weights) between jobs.
+# ----------------------------------------------------------------------------- a worker's side
+
+#: (method, weights, fit, order): what a worker needs to build its decomposer.
+Spec = tuple[str, str | None, bool | None, str | None]
+#: One glyph's outcome: (its index in the chunk, the strokes file's bytes, or the reason).
+Result = tuple[int, bytes | None, str | None]
+
+# A worker process keeps its own decomposer (and its model weights) between chunks.
 _WORKER: dict = {}
-#: Glyphs a worker decomposes together: the model draws a chunk as one batch (several times
-#: faster per glyph than one at a time); the skeleton goes glyph by glyph either way.
-CHUNK = 16
 
 
-def _write(job: Job, strokes) -> None:
+def _decomposer(spec: Spec):
+    if spec not in _WORKER:
+        from calli.pipeline import decomposer
+
+        _WORKER.clear()
+        _WORKER[spec] = decomposer(*spec)
+    return _WORKER[spec]
+
+
+def _why(e: Exception) -> str:
+    return str(e) if isinstance(e, CalliError) else f"{type(e).__name__}: {e}"
+
+
+def decompose_chunk(
+    spec: Spec, jobs: list[Job], images: list[np.ndarray | Exception] | None = None
+) -> list[Result]:
+    """Decompose one chunk: each job's strokes as file bytes, or why it failed.
+
+    ``images`` are the jobs' glyphs when the caller has them (Ray ships them), else each job
+    loads its own.
+    """
     from calli import formats
-    from calli.io import write_atomic
 
-    job.out.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(job.out, formats.dumps(strokes))
-
-
-def _one(run, job: Job, grey: np.ndarray | None = None) -> tuple[str, str | None]:
     try:
-        grey = load_job_image(job) if grey is None else grey
-        _write(job, run(grey, source=_source(job)))
-        return job.name, None
+        run = _decomposer(spec)
     except CalliError as e:
-        return job.name, str(e)
-    except Exception as e:  # one bad glyph must not stop a font's worth of work
-        return job.name, f"{type(e).__name__}: {e}"
-
-
-def _work(
-    args: tuple[str, str | None, bool | None, str | None, list[Job]],
-) -> list[tuple[str, str | None]]:
-    """One chunk of jobs: (name, error or None) for each."""
-    method, weights, fit, order, jobs = args
-    from calli.pipeline import decomposer
-
-    key = (method, weights, fit, order)
-    try:
-        if key not in _WORKER:
-            _WORKER.clear()
-            _WORKER[key] = decomposer(method, weights, fit, order)
-    except CalliError as e:
-        return [(j.name, str(e)) for j in jobs]
-    run = _WORKER[key]
-    batch = getattr(run, "batch", None)
-    if batch is None or len(jobs) == 1:
-        return [_one(run, j) for j in jobs]
-    results: dict[str, str | None] = {}
-    loaded: list[tuple[Job, np.ndarray]] = []
-    for j in jobs:
+        return [(i, None, str(e)) for i in range(len(jobs))]
+    results: dict[int, Result] = {}
+    loaded: list[tuple[int, np.ndarray]] = []
+    for i, job in enumerate(jobs):
         try:
-            loaded.append((j, load_job_image(j)))
-        except CalliError as e:
-            results[j.name] = str(e)
+            grey = load_job_image(job) if images is None else images[i]
+            if isinstance(grey, Exception):
+                raise grey
+            loaded.append((i, grey))
+        except Exception as e:  # one bad glyph must not stop a font's worth of work
+            results[i] = (i, None, _why(e))
+
+    def one(i: int, grey: np.ndarray) -> Result:
+        try:
+            strokes = run(grey, source=source_name(jobs[i]))
+            return i, formats.dumps(strokes).encode("utf-8"), None
         except Exception as e:
-            results[j.name] = f"{type(e).__name__}: {e}"
-    try:
-        out = batch([g for _, g in loaded], sources=[_source(j) for j, _ in loaded])
-        for (j, _), strokes in zip(loaded, out, strict=True):
-            _write(j, strokes)
-            results[j.name] = None
-    except Exception:  # a bad image in the chunk: go one by one, so only it fails
-        for j, g in loaded:
-            results[j.name] = _one(run, j, g)[1]
-    return [(j.name, results[j.name]) for j in jobs]
+            return i, None, _why(e)
+
+    batch = getattr(run, "batch", None)
+    if batch is not None and len(loaded) > 1:
+        try:
+            out = batch([g for _, g in loaded], sources=[source_name(jobs[i]) for i, _ in loaded])
+            for (i, _), strokes in zip(loaded, out, strict=True):
+                results[i] = (i, formats.dumps(strokes).encode("utf-8"), None)
+        except Exception:  # a bad image in the chunk: go one by one, so only it fails
+            results.update((i, one(i, g)) for i, g in loaded)
+    else:
+        results.update((i, one(i, g)) for i, g in loaded)
+    return [results[i] for i in range(len(jobs))]
+
+
+# ----------------------------------------------------------------------------- the driver
+
+
+def chunk_jobs(jobs: list[Job], workers: int) -> list[list[Job]]:
+    """Runs of at most ``CHUNK`` jobs, small enough that every worker gets some and progress
+    moves; a chunk never spans two fonts."""
+    size = max(1, min(CHUNK, -(-len(jobs) // max(workers, 1))))
+    chunks: list[list[Job]] = []
+    for job in jobs:
+        if chunks and len(chunks[-1]) < size and chunks[-1][-1].font == job.font:
+            chunks[-1].append(job)
+        else:
+            chunks.append([job])
+    return chunks
 
 
 def run_batch(
@@ -177,8 +221,17 @@ def run_batch(
     workers: int = 1,
     resume: bool = True,
     progress: Callable[[str], None] | None = None,
+    executor: str = "local",
+    ray_address: str | None = None,
 ) -> BatchReport:
-    """Decompose every job; ``progress`` is called once per finished (or skipped) job."""
+    """Decompose every job; ``progress`` is called once per finished (or skipped) job.
+
+    ``executor`` "local" runs ``workers`` processes on this machine (none beyond this one for
+    1); "ray" runs the chunks on a Ray cluster at ``ray_address``, or on a local Ray with
+    ``workers`` CPUs when it is None. Ctrl-C stops the workers and raises :class:`Interrupted`.
+    """
+    if executor not in EXECUTORS:
+        raise InputError(f"unknown executor {executor!r}; choose one of {', '.join(EXECUTORS)}")
     report = BatchReport()
     todo = []
     for job in jobs:
@@ -188,28 +241,107 @@ def run_batch(
                 progress(job.name)
         else:
             todo.append(job)
-    # Chunks small enough that every worker gets some, and progress moves.
-    size = max(1, min(CHUNK, -(-len(todo) // max(workers, 1))))
-    chunks = [(method, weights, fit, order, todo[i : i + size]) for i in range(0, len(todo), size)]
-    if workers > 1 and len(todo) > 1:
-        import multiprocessing as mp
+    spec: Spec = (method, weights, fit, order)
+    chunks = chunk_jobs(todo, workers)
+    try:
+        if executor == "ray":
+            from calli.batch_ray import run_chunks as ray_chunks
 
-        ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        pool = ctx.Pool(workers)
-        try:
-            for chunk in pool.imap(_work, chunks):
-                for name, err in chunk:
-                    _tally(report, name, err, progress)
-        finally:
-            pool.terminate()
-    else:
-        for c in chunks:
-            for name, err in _work(c):
-                _tally(report, name, err, progress)
+            results = ray_chunks(spec, chunks, address=ray_address, cpus=workers)
+        elif workers > 1 and len(todo) > 1:
+            results = _pool_chunks(spec, chunks, workers)
+        else:
+            results = ((i, decompose_chunk(spec, c)) for i, c in enumerate(chunks))
+        for i, chunk_results in results:
+            for k, data, err in chunk_results:
+                _finish(report, chunks[i][k], data, err, progress)
+    except KeyboardInterrupt:
+        again = "run the same command again" if resume else "run it again with --resume"
+        raise Interrupted(
+            f"interrupted after {len(report.done) + len(report.failed)} of {len(todo)} glyphs; "
+            f"{again} to go on (finished glyphs are skipped)"
+        ) from None
     return report
 
 
-def _tally(report: BatchReport, name: str, err: str | None, progress) -> None:
-    (report.failed.append((name, err)) if err else report.done.append(name))
+def _finish(report: BatchReport, job: Job, data: bytes | None, err: str | None, progress) -> None:
+    """Write one glyph's result (the only place a batch writes), and count it."""
+    from calli.io import write_atomic
+
+    if data is not None:
+        try:
+            job.out.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(job.out, data)
+        except (OSError, CalliError) as e:
+            err = f"{job.out}: {e.strerror or e}" if isinstance(e, OSError) else str(e)
+    (report.failed.append((job.name, err)) if err else report.done.append(job.name))
     if progress:
-        progress(name)
+        progress(job.name)
+
+
+def _quiet_worker() -> None:
+    """A pool worker leaves Ctrl-C to the driver, which stops it (no traceback per worker)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _pool_chunks(
+    spec: Spec, chunks: list[list[Job]], workers: int
+) -> Iterator[tuple[int, list[Result]]]:
+    """Chunks on a local process pool, as they finish: (chunk index, results).
+
+    One chunk per worker is in flight. When a worker dies the pool breaks for every chunk in
+    it; those go to a fresh pool and run there alone, one after another, so that a chunk
+    which kills its worker ``TRIES`` times is the one listed as failed.
+    """
+    import multiprocessing as mp
+    from collections import deque
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
+    fresh, retry = deque(range(len(chunks))), deque()
+    tries = dict.fromkeys(range(len(chunks)), 0)
+    while fresh or retry:
+        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker)
+        running: dict = {}
+        broken: list[int] = []
+        try:
+            while (fresh or retry or running) and not broken:
+                if retry and not running:
+                    queue, room = retry, 1
+                else:
+                    queue, room = (fresh, workers) if not retry else (fresh, 0)
+                while queue and len(running) < room:
+                    i = queue.popleft()
+                    tries[i] += 1
+                    running[pool.submit(decompose_chunk, spec, chunks[i])] = i
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for f in done:
+                    i = running.pop(f)
+                    try:
+                        results = f.result()
+                    except BrokenProcessPool:
+                        broken.append(i)
+                        continue
+                    yield i, results
+            if broken:  # the rest of the pool's chunks end soon: finished, or broken too
+                for f in wait(running).done:
+                    i = running.pop(f)
+                    try:
+                        yield i, f.result()
+                    except BrokenProcessPool:
+                        broken.append(i)
+        except BaseException:  # Ctrl-C above all: stop the workers now, not after their chunk
+            pool.shutdown(wait=False, cancel_futures=True)
+            for child in mp.active_children():
+                child.terminate()
+            raise
+        pool.shutdown(wait=True)
+        for i in broken:
+            if tries[i] < TRIES:
+                retry.append(i)
+            else:
+                why = f"the worker process died ({TRIES} tries)"
+                yield i, [(k, None, why) for k in range(len(chunks[i]))]

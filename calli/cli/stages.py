@@ -74,6 +74,18 @@ def decompose(
     resume: Annotated[
         bool, typer.Option("--resume/--no-resume", help="Batch: skip outputs already finished.")
     ] = True,
+    executor: Annotated[
+        str,
+        typer.Option(
+            "--executor", help="Batch: local (processes here) or ray (pip install 'calli[ray]')."
+        ),
+    ] = "local",
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address", help="With --executor ray: a cluster's address; default: a local Ray."
+        ),
+    ] = None,
     rerun: Rerun = None,
 ) -> None:
     """Recover ordered strokes from glyph images: writes calli.strokes v1.
@@ -96,6 +108,7 @@ def decompose(
             raise InputError("with --font, give either --text or --charset")
         inputs = inputs or (["-"] if font is None else [])
         out = Path(output)
+        _check_batch_plumbing(inputs, font, text, output, executor, ray_address)
         single_font = font is not None and font.is_file() and text and len(text) == 1
         single_image = (
             font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
@@ -133,13 +146,15 @@ def decompose(
                 if text
                 else (lambda f: fonts.charset(charset, f))
             )
-            jobs = batch.font_jobs(files, chars_for, out)
+            jobs = batch.font_jobs(files, chars_for, out, size)
         else:
             jobs = batch.image_jobs([Path(i) for i in inputs], out)
         if not jobs:
             raise InputError("nothing to decompose: no image files found")
         out.mkdir(parents=True, exist_ok=True)
-        report = _run_with_progress(jobs, method, weights, fit, order, workers, resume)
+        report = _run_with_progress(
+            jobs, method, weights, fit, order, workers, resume, executor, ray_address
+        )
         log(
             f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
             f"{len(report.failed)} failed → {out}"
@@ -150,7 +165,35 @@ def decompose(
             raise fail(f"{len(report.failed)} of {len(jobs)} glyphs failed (listed above)")
 
 
-def _run_with_progress(jobs, method, weights, fit, order, workers, resume):
+def _check_batch_plumbing(inputs, font, text, output, executor, ray_address) -> None:
+    """What can be refused before any work: the executor, a missing single input, an output
+    that would overwrite an input or lies in a missing folder."""
+    import os
+
+    from calli.batch import EXECUTORS
+    from calli.errors import InputError
+
+    if executor not in EXECUTORS:
+        raise InputError(f"unknown executor {executor!r}; choose one of {', '.join(EXECUTORS)}")
+    if ray_address and executor != "ray":
+        raise InputError("--ray-address goes with --executor ray")
+    if font is None and len(inputs) == 1 and inputs[0] != "-" and not Path(inputs[0]).exists():
+        raise InputError(f"{inputs[0]}: no such file")
+    if output == "-":
+        return
+    out = Path(output)
+    for src in inputs:
+        if src != "-" and out.exists() and Path(src).exists() and os.path.samefile(src, out):
+            what = "folder" if out.is_dir() else "file"
+            raise InputError(f"{out}: refusing to write over the input {what}; choose another -o")
+    single = (font is not None and text and len(text) == 1) or (
+        font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
+    )
+    if single and not out.is_dir() and not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise InputError(f"{out}: the folder {out.parent} does not exist")
+
+
+def _run_with_progress(jobs, method, weights, fit, order, workers, resume, executor, ray_address):
     from rich.progress import TextColumn, TimeRemainingColumn
 
     from calli.batch import run_batch
@@ -167,6 +210,8 @@ def _run_with_progress(jobs, method, weights, fit, order, workers, resume):
             workers=workers,
             resume=resume,
             progress=lambda name: bar.update(task, advance=1, description=name[-40:]),
+            executor=executor,
+            ray_address=ray_address,
         )
 
 
