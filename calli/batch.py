@@ -243,6 +243,7 @@ def run_batch(
             todo.append(job)
     spec: Spec = (method, weights, fit, order)
     chunks = chunk_jobs(todo, workers)
+    results: Iterator = iter(())
     try:
         if executor == "ray":
             from calli.batch_ray import run_chunks as ray_chunks
@@ -261,6 +262,9 @@ def run_batch(
             f"interrupted after {len(report.done) + len(report.failed)} of {len(todo)} glyphs; "
             f"{again} to go on (finished glyphs are skipped)"
         ) from None
+    finally:
+        if hasattr(results, "close"):  # an executor stops its workers when closed early
+            results.close()
     return report
 
 
@@ -337,6 +341,7 @@ def _pool_chunks(
             pool.shutdown(wait=False, cancel_futures=True)
             for child in mp.active_children():
                 child.terminate()
+                child.join(1)
             raise
         pool.shutdown(wait=True)
         for i in broken:

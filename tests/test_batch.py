@@ -1,0 +1,133 @@
+"""The batch runner: chunks, the local pool surviving a dead worker, Ctrl-C, failures listed."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from calli import batch
+from calli.batch import Interrupted, Job, chunk_jobs, image_jobs, run_batch
+from calli.resources import data_dir
+
+BENCH = data_dir() / "bench" / "kaiti200"
+
+
+def _glyphs(tmp_path: Path, n: int, bad: bool = False) -> Path:
+    """A folder of n benchmark glyphs spread over the set (and a corrupt one)."""
+    src = tmp_path / "in"
+    src.mkdir()
+    files = sorted(BENCH.glob("*.png"))
+    for i in range(n):
+        f = files[i * len(files) // n]
+        (src / f.name).write_bytes(f.read_bytes())
+    if bad:
+        (src / "bad.png").write_bytes(b"not a png")
+    return src
+
+
+def _outputs(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.rglob("*.json"))}
+
+
+def test_chunks_are_runs_of_one_font_small_enough_for_every_worker():
+    a, b = Path("a.ttf"), Path("b.ttf")
+    jobs = [Job(f"a:{i}", Path(f"{i}"), font=a, char="x") for i in range(5)]
+    jobs += [Job(f"b:{i}", Path(f"{i}"), font=b, char="x") for i in range(3)]
+    chunks = chunk_jobs(jobs, workers=2)  # 8 jobs on 2 workers: at most 4 a chunk
+    assert [len(c) for c in chunks] == [4, 1, 3]
+    assert all(len({j.font for j in c}) == 1 for c in chunks)
+    assert [j for c in chunks for j in c] == jobs
+    many = [Job(f"a:{i}", Path(f"{i}"), font=a, char="x") for i in range(40)]
+    assert [len(c) for c in chunk_jobs(many, workers=1)] == [batch.CHUNK, batch.CHUNK, 8]
+
+
+def test_a_pool_batch_writes_what_one_process_writes_and_lists_the_bad_glyph(tmp_path):
+    src = _glyphs(tmp_path, 6, bad=True)
+    one = run_batch(image_jobs([src], tmp_path / "one"), "skeleton")
+    two = run_batch(image_jobs([src], tmp_path / "two"), "skeleton", workers=2)
+    assert len(one.done) == len(two.done) == 6
+    assert [n for n, _ in two.failed] == [str(src / "bad.png")]
+    assert "not an image" in two.failed[0][1]
+    assert _outputs(tmp_path / "one") == _outputs(tmp_path / "two")
+    again = run_batch(image_jobs([src], tmp_path / "two"), "skeleton", workers=2)
+    assert len(again.skipped) == 6 and not again.done  # resume: the bad one is tried again
+
+
+def test_a_worker_killed_mid_run_loses_nothing_and_writes_nothing_twice(tmp_path):
+    src = _glyphs(tmp_path, 24)
+    out = tmp_path / "out"
+    jobs = image_jobs([src], out)
+    first: dict[Path, int] = {}
+    killed: list[int] = []
+
+    def progress(name: str) -> None:
+        if not killed:  # the first chunk is back; the other worker is busy with its own
+            for p in out.rglob("*.json"):
+                first[p] = p.stat().st_ino
+            victim = mp.active_children()[0]
+            os.kill(victim.pid, signal.SIGKILL)
+            killed.append(victim.pid)
+
+    report = run_batch(jobs, "skeleton", workers=2, progress=progress)
+    assert killed and first
+    assert sorted(report.done) == sorted(j.name for j in jobs) and not report.failed
+    for p, inode in first.items():  # written once: an atomic rewrite would be a new inode
+        assert p.stat().st_ino == inode
+    ref = run_batch(image_jobs([src], tmp_path / "ref"), "skeleton")
+    assert len(ref.done) == 24
+    assert _outputs(out) == _outputs(tmp_path / "ref")
+
+
+_POISON: list[str] = []
+_REAL_CHUNK = batch.decompose_chunk
+
+
+def _deadly_chunk(spec, jobs, images=None):
+    """decompose_chunk, except that a chunk holding the poison glyph kills its worker."""
+    if any(j.name in _POISON for j in jobs):
+        os._exit(1)
+    return _REAL_CHUNK(spec, jobs, images)
+
+
+def test_a_chunk_that_kills_its_worker_every_time_fails_alone(tmp_path, monkeypatch):
+    src = _glyphs(tmp_path, 4)
+    poison = str(sorted(src.glob("*.png"))[0])
+    monkeypatch.setattr(batch, "decompose_chunk", _deadly_chunk)  # the forked workers see it
+    monkeypatch.setattr(batch, "CHUNK", 1)
+    _POISON[:] = [poison]
+    try:
+        report = run_batch(image_jobs([src], tmp_path / "out"), "skeleton", workers=2)
+    finally:
+        _POISON.clear()
+    assert len(report.done) == 3
+    assert report.failed == [(poison, f"the worker process died ({batch.TRIES} tries)")]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_stops_the_batch_and_says_how_to_go_on(tmp_path, workers):
+    src = _glyphs(tmp_path, 8)
+    jobs = image_jobs([src], tmp_path / "out")
+    seen: list[str] = []
+
+    def progress(name: str) -> None:
+        seen.append(name)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted, match=r"after 2 of 8 glyphs; run the same command again"):
+        run_batch(jobs, "skeleton", workers=workers, progress=progress)
+    assert Interrupted.exit_code == 130
+    assert not mp.active_children()  # the pool's workers are gone
+    assert len(_outputs(tmp_path / "out")) == 2
+    with pytest.raises(Interrupted, match="run it again with --resume"):
+        seen.clear()
+        run_batch(jobs, "skeleton", workers=workers, resume=False, progress=progress)
+
+
+def test_an_unknown_executor_is_refused(tmp_path):
+    with pytest.raises(batch.InputError, match="unknown executor"):
+        run_batch([], "skeleton", executor="spark")
