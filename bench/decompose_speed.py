@@ -1,81 +1,84 @@
-"""Decomposer speed on this machine: ms/glyph warm in batch, and a one-glyph CLI-like call.
+"""Decompose speed in process, on one thread: ms/glyph of each method over the benchmark set.
 
-Usage: python bench/decompose_speed.py [WEIGHTS] [--n 32] [--threads 1] [--workers 2] [--no-fit]
+Usage: python bench/decompose_speed.py [--n 200] [-m skeleton+fit -m skeleton ...] [--profile]
 
-The batch figure decomposes ``n`` benchmark glyphs spread evenly over the set (it is sorted by
-code point, so the first glyphs are the simplest), warm, as the CLI's batch mode does: in
-``--workers`` processes, each drawing chunks of ``calli.batch.CHUNK`` glyphs as one batch.
-
-The one-glyph figure runs ``calli decompose GLYPH.png -m model -o s.json`` in a fresh
-interpreter (a glyph from the middle of the set, U+7 range), start-up included.
+Every glyph is decomposed by every method in turn (so a busy machine slows them alike), warm
+(each method runs once before the clock starts), through the same entry point as the CLI
+(:func:`calli.pipeline.decomposer`), with the image already decoded. ``skeleton+fit`` is the
+default method, ``skeleton`` is it with ``--no-fit``; ``model`` and ``model --no-fit`` need
+torch. ``--profile`` adds a cProfile of the default method: where the time goes.
 """
 
 from __future__ import annotations
 
-import argparse
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
+import os
 
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"  # one thread, before numpy or torch load
 
-def _share(args) -> tuple[int, int]:
-    """One worker's glyphs, decomposed in chunks: (glyphs, strokes)."""
-    weights, idx, threads, fit = args
-    import torch
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
 
-    from calli.batch import CHUNK
-    from calli.bench.groundtruth import load_set
-    from calli.decompose.infer import decompose_batch, load_model
-
-    torch.set_num_threads(threads)
-    glyphs = load_set()
-    model = load_model(weights)
-    n_strokes = 0
-    for i in range(0, len(idx), CHUNK):
-        greys = [glyphs[j].image for j in idx[i : i + CHUNK]]
-        out = decompose_batch(greys, model, threads=threads, fit=fit)
-        n_strokes += sum(len(s.strokes) for s in out)
-    return len(idx), n_strokes
+VARIANTS = {  # name → (method, fit)
+    "skeleton+fit": ("skeleton", True),
+    "skeleton": ("skeleton", False),
+    "model": ("model", True),
+    "model --no-fit": ("model", False),
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("weights", nargs="?", default=None)
-    ap.add_argument("--n", type=int, default=32)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--no-fit", action="store_true")
+    ap.add_argument("--n", type=int, default=200, help="glyphs, spread over the set")
+    ap.add_argument("-m", "--method", action="append", choices=list(VARIANTS))
+    ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
+    names = args.method or ["skeleton+fit", "skeleton"]
 
-    import multiprocessing as mp
+    import cv2
 
+    cv2.setNumThreads(1)
     from calli.bench.groundtruth import load_set
+    from calli.pipeline import decomposer
 
     glyphs = load_set()
-    idx = [round(i * len(glyphs) / args.n) for i in range(args.n)]
-    shares = [idx[w :: args.workers] for w in range(args.workers)]
-    fit = not args.no_fit
-    with mp.get_context("fork").Pool(args.workers) as pool:
-        # warm up every worker (imports, weights) before the clock starts
-        pool.map(_share, [(args.weights, [0], args.threads, fit)] * args.workers, chunksize=1)
-        t0 = time.perf_counter()
-        done = pool.map(_share, [(args.weights, s, args.threads, fit) for s in shares], chunksize=1)
-        wall = time.perf_counter() - t0
-    n = sum(d[0] for d in done)
-    print(
-        f"{n} glyphs spread over the set, {args.workers} worker(s) × {args.threads} thread(s), "
-        f"fit {'on' if fit else 'off'}: {wall / n * 1e3:.1f} ms/glyph warm "
-        f"({sum(d[1] for d in done) / n:.1f} strokes/glyph)"
-    )
+    idx = [i * len(glyphs) // args.n for i in range(min(args.n, len(glyphs)))]
+    runs = {name: decomposer(VARIANTS[name][0], fit=VARIANTS[name][1]) for name in names}
+    if any(VARIANTS[n][0] == "model" for n in names):
+        import torch
 
-    with tempfile.TemporaryDirectory() as tmp:
-        dest = Path(tmp) / "s.json"
-        t0 = time.perf_counter()
-        cmd = [sys.executable, "-m", "calli", "decompose", str(glyphs[100].path), "-m", "model"]
-        subprocess.run([*cmd, "-o", str(dest)], check=True)
-        print(f"one-glyph call, start-up included: {time.perf_counter() - t0:.2f} s")
+        torch.set_num_threads(1)
+    for run in runs.values():
+        run(glyphs[idx[0]].image)  # warm: imports, caches
+    times: dict[str, list[float]] = {name: [] for name in names}
+    for i in idx:
+        for name, run in runs.items():
+            t = time.perf_counter()
+            run(glyphs[i].image)
+            times[name].append(time.perf_counter() - t)
+    print(f"{len(idx)} benchmark glyphs, in process, one thread (load {os.getloadavg()[0]:.1f})")
+    print(f"{'method':16s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s}")
+    for name, ts in times.items():
+        p90 = sorted(ts)[int(0.9 * (len(ts) - 1))]
+        print(
+            f"{name:16s} {1e3 * statistics.mean(ts):9.1f} {1e3 * statistics.median(ts):7.1f} "
+            f"{1e3 * p90:7.1f}"
+        )
+    if "skeleton+fit" in times and "skeleton" in times:
+        fit = statistics.mean(times["skeleton+fit"]) - statistics.mean(times["skeleton"])
+        print(f"the fit alone: {1e3 * fit:.1f} ms/glyph")
+    if args.profile:
+        import cProfile
+        import pstats
+
+        run = decomposer("skeleton", fit=True)
+        prof = cProfile.Profile()
+        prof.enable()
+        for i in idx:
+            run(glyphs[i].image)
+        prof.disable()
+        pstats.Stats(prof).sort_stats("tottime").print_stats(15)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,138 @@
+"""Batch throughput on this machine: the local pool (1 and 2 workers) and Ray, start-up included.
+
+python bench/throughput.py [--n 200] [--no-ray] [--json out.json]
+
+Each configuration runs ``calli decompose FOLDER -o OUT --no-resume`` in a fresh process over
+``n`` benchmark glyphs (the default method), timed from launch to exit, so Python start-up, the
+pool's or Ray's start and every file write are in the figure. The outputs of every run are
+compared with the one-process run's, file by file. A last in-process Ray run, with Ray already
+up, gives the steady-state rate without Ray's start.
+
+The cost model: one core decomposes a glyph in ``c`` seconds (the 1-worker rate, start-up
+taken out) and a run pays a start-up ``s``; with ``e`` the measured efficiency of 2 workers,
+N fonts of G glyphs on K cores take about s + N·G·c / (K·e).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCH = ROOT / "calli" / "data" / "bench" / "kaiti200"
+GB2312 = 6763  # glyphs in a GB2312 font
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.json"))}
+
+
+def _cli(src: Path, out: Path, *extra: str) -> float:
+    t = time.perf_counter()
+    cmd = [sys.executable, "-m", "calli", "--quiet", "decompose", str(src), "-o", str(out)]
+    subprocess.run([*cmd, "--no-resume", *extra], check=True, cwd=ROOT)
+    return time.perf_counter() - t
+
+
+def _startup(src: Path, out: Path) -> float:
+    """A one-glyph batch: what a run pays besides its glyphs (start-up, imports, one glyph)."""
+    one = src.parent / "one"
+    one.mkdir(exist_ok=True)
+    first = sorted(src.glob("*.png"))[0]
+    shutil.copy(first, one / first.name)
+    return _cli(one, out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--no-ray", action="store_true")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "in"
+        src.mkdir()
+        files = sorted(BENCH.glob("*.png"))
+        for i in range(args.n):
+            f = files[i * len(files) // args.n]
+            shutil.copy(f, src / f.name)
+        configs = [("local, 1 worker", ["-j", "1"]), ("local, 2 workers", ["-j", "2"])]
+        if not args.no_ray:
+            configs.append(("Ray on this machine, 2 CPUs", ["-j", "2", "--executor", "ray"]))
+        ref = None
+        start = _startup(src, Path(tmp) / "warm")  # also warms the file cache
+        start = _startup(src, Path(tmp) / "warm")
+        for label, extra in configs:
+            out = Path(tmp) / label.replace(" ", "_").replace(",", "")
+            wall = _cli(src, out, *extra)
+            got = _files(out)
+            ref = got if ref is None else ref
+            same = sum(got.get(k) == v for k, v in ref.items())
+            rows.append({"run": label, "glyphs": len(got), "wall_s": wall, "identical": same})
+        if not args.no_ray:
+            rows.append(_ray_steady(src, Path(tmp) / "ray_steady", ref))
+    one = rows[0]
+    per_glyph = (one["wall_s"] - start) / max(args.n - 1, 1)  # c: core-seconds a glyph
+    eff = rows[0]["wall_s"] / (2 * rows[1]["wall_s"])
+    print(f"{args.n} benchmark glyphs, default method (load {os.getloadavg()[0]:.1f})")
+    print("| run | wall s | ms/glyph | glyphs/s | identical to 1 worker |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    for r in rows:
+        ms = 1e3 * r["wall_s"] / args.n
+        print(
+            f"| {r['run']} | {r['wall_s']:.2f} | {ms:.1f} | {args.n / r['wall_s']:.1f} | "
+            f"{r['identical']}/{len(ref)} |"
+        )
+    print(f"start-up of a run s = {start:.2f} s; a glyph on one core c = {1e3 * per_glyph:.1f} ms;")
+    print(f"2-worker efficiency e = {eff:.2f}")
+    print("| fonts N × glyphs G | cores K | estimate |")
+    print("| --- | ---: | ---: |")
+    for n_fonts, cores in [(1, 2), (1, 16), (100, 64), (1000, 512)]:
+        hours = (start + n_fonts * GB2312 * per_glyph / (cores * eff)) / 3600
+        print(f"| {n_fonts} × {GB2312} | {cores} | {_human(hours)} |")
+    if args.json:
+        args.json.write_text(
+            json.dumps({"rows": rows, "startup_s": start, "c_s": per_glyph, "e": eff}, indent=1)
+        )
+
+
+def _ray_steady(src: Path, out: Path, ref: dict) -> dict:
+    """Ray already running: the batch alone, in this process."""
+    import logging
+
+    import ray
+
+    from calli.batch import image_jobs, run_batch
+
+    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
+    try:
+        run_batch(image_jobs([src], out / "warm"), "skeleton", executor="ray", workers=2)
+        t = time.perf_counter()
+        run_batch(image_jobs([src], out), "skeleton", executor="ray", workers=2, resume=False)
+        wall = time.perf_counter() - t
+    finally:
+        ray.shutdown()
+    got = _files(out)
+    same = sum(got.get(k) == v for k, v in ref.items())
+    return {
+        "run": "Ray, already up (in process)",
+        "glyphs": len(got),
+        "wall_s": wall,
+        "identical": same,
+    }
+
+
+def _human(hours: float) -> str:
+    return f"{hours * 60:.0f} min" if hours < 1 else f"{hours:.1f} h"
+
+
+if __name__ == "__main__":
+    main()
