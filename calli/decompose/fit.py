@@ -230,10 +230,16 @@ def _band(pts: np.ndarray, rad: np.ndarray, mask: np.ndarray) -> _Band:
     solid[flat[sd > BAND_PX]] = True
     keep = (np.abs(sd) <= BAND_PX) & ~solid[flat]
     q = seg[keep] * SAMPLES + piece[keep]
-    order = np.argsort(q, kind="stable")
+    # stable, so pairs keep their order within a piece; 16-bit keys sort by radix
+    order = np.argsort(q.astype(np.int16) if q.size and q.max() < 2**15 else q, kind="stable")
     q, flat = q[order], flat[keep][order]
     starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
-    pix, pixel = np.unique(flat, return_inverse=True)
+    in_band = np.zeros(h * w, bool)
+    in_band[flat] = True
+    pix = np.flatnonzero(in_band)  # the band's pixels, each once
+    lookup = np.zeros(h * w, np.int64)
+    lookup[pix] = np.arange(len(pix))
+    pixel = lookup[flat]
     ink = mask.reshape(-1)
     const = int((solid & ~ink).sum() + (ink & ~solid).sum() - ink[pix].sum())
     return _Band(
