@@ -26,6 +26,14 @@ from calli.cli._base import (
 # --------------------------------------------------------------------------- commands
 
 
+def _check_executor(value: str) -> str:
+    from calli.batch import EXECUTORS
+
+    if value not in EXECUTORS:
+        raise typer.BadParameter(f"{value!r}: choose one of {', '.join(EXECUTORS)}")
+    return value
+
+
 @app.command()
 def decompose(
     inputs: Annotated[
@@ -77,7 +85,9 @@ def decompose(
     executor: Annotated[
         str,
         typer.Option(
-            "--executor", help="Batch: local (processes here) or ray (pip install 'calli[ray]')."
+            "--executor",
+            callback=_check_executor,
+            help="Batch: local (processes here) or ray (pip install 'calli\\[ray]').",
         ),
     ] = "local",
     ray_address: Annotated[
@@ -170,13 +180,10 @@ def _check_batch_plumbing(inputs, font, text, output, executor, ray_address) -> 
     that would overwrite an input or lies in a missing folder."""
     import os
 
-    from calli.batch import EXECUTORS
     from calli.errors import InputError
 
-    if executor not in EXECUTORS:
-        raise InputError(f"unknown executor {executor!r}; choose one of {', '.join(EXECUTORS)}")
     if ray_address and executor != "ray":
-        raise InputError("--ray-address goes with --executor ray")
+        raise fail("--ray-address goes with --executor ray", 2)
     if font is None and len(inputs) == 1 and inputs[0] != "-" and not Path(inputs[0]).exists():
         raise InputError(f"{inputs[0]}: no such file")
     if output == "-":
