@@ -176,7 +176,7 @@ def decompose(
 
 
 def _check_batch_plumbing(inputs, font, text, output, executor, ray_address) -> None:
-    """What can be refused before any work: the executor, a missing single input, an output
+    """What can be refused before any work: --ray-address alone, a missing single input, an output
     that would overwrite an input or lies in a missing folder."""
     import os
 
