@@ -52,22 +52,27 @@ def main() -> None:
     for run in runs.values():
         run(glyphs[idx[0]].image)  # warm: imports, caches
     times: dict[str, list[float]] = {name: [] for name in names}
+    cpu: dict[str, list[float]] = {name: [] for name in names}
     for i in idx:
         for name, run in runs.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             run(glyphs[i].image)
             times[name].append(time.perf_counter() - t)
+            cpu[name].append(time.process_time() - c)
     print(f"{len(idx)} benchmark glyphs, in process, one thread (load {os.getloadavg()[0]:.1f})")
-    print(f"{'method':16s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s}")
+    # CPU ms: this process's CPU time; on a busy machine it is close to what an idle core
+    # takes (time waiting for a core is not in it; slower caches still are)
+    print(f"{'method':16s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s} {'CPU ms':>7s}")
     for name, ts in times.items():
         p90 = sorted(ts)[int(0.9 * (len(ts) - 1))]
         print(
             f"{name:16s} {1e3 * statistics.mean(ts):9.1f} {1e3 * statistics.median(ts):7.1f} "
-            f"{1e3 * p90:7.1f}"
+            f"{1e3 * p90:7.1f} {1e3 * statistics.mean(cpu[name]):7.1f}"
         )
     if "skeleton+fit" in times and "skeleton" in times:
         fit = statistics.mean(times["skeleton+fit"]) - statistics.mean(times["skeleton"])
-        print(f"the fit alone: {1e3 * fit:.1f} ms/glyph")
+        fit_cpu = statistics.mean(cpu["skeleton+fit"]) - statistics.mean(cpu["skeleton"])
+        print(f"the fit alone: {1e3 * fit:.1f} ms/glyph ({1e3 * fit_cpu:.1f} CPU ms)")
     if args.profile:
         import cProfile
         import pstats

@@ -34,11 +34,20 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.glob("*.json"))}
 
 
+CPU: list[float] = []  # CPU seconds of each _cli run, its pool workers included
+
+
 def _cli(src: Path, out: Path, *extra: str) -> float:
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     cmd = [sys.executable, "-m", "calli", "--quiet", "decompose", str(src), "-o", str(out)]
     subprocess.run([*cmd, "--no-resume", *extra], check=True, cwd=ROOT)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    return wall
 
 
 def _startup(src: Path, out: Path) -> float:
@@ -76,19 +85,25 @@ def main() -> None:
             got = _files(out)
             ref = got if ref is None else ref
             same = sum(got.get(k) == v for k, v in ref.items())
-            rows.append({"run": label, "glyphs": len(got), "wall_s": wall, "identical": same})
+            rows.append(
+                {"run": label, "glyphs": len(got), "wall_s": wall, "identical": same}
+                | {"cpu_s": CPU[-1]}
+            )
         if not args.no_ray:
             rows.append(_ray_steady(src, Path(tmp) / "ray_steady", ref))
     one = rows[0]
     per_glyph = (one["wall_s"] - start) / max(args.n - 1, 1)  # c: core-seconds a glyph
     eff = rows[0]["wall_s"] / (2 * rows[1]["wall_s"])
     print(f"{args.n} benchmark glyphs, default method (load {os.getloadavg()[0]:.1f})")
-    print("| run | wall s | ms/glyph | glyphs/s | identical to 1 worker |")
-    print("| --- | ---: | ---: | ---: | ---: |")
+    # CPU ms/glyph: the run's CPU time (driver and pool workers; a local Ray's raylet and
+    # workers are not the driver's children, so not for Ray) over the glyphs
+    print("| run | wall s | ms/glyph | glyphs/s | CPU ms/glyph | identical to 1 worker |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         ms = 1e3 * r["wall_s"] / args.n
+        cpu = f"{1e3 * r['cpu_s'] / args.n:.1f}" if "Ray" not in r["run"] else "–"
         print(
-            f"| {r['run']} | {r['wall_s']:.2f} | {ms:.1f} | {args.n / r['wall_s']:.1f} | "
+            f"| {r['run']} | {r['wall_s']:.2f} | {ms:.1f} | {args.n / r['wall_s']:.1f} | {cpu} | "
             f"{r['identical']}/{len(ref)} |"
         )
     print(f"start-up of a run s = {start:.2f} s; a glyph on one core c = {1e3 * per_glyph:.1f} ms;")
