@@ -25,8 +25,9 @@ piece of one segment, so a step is a handful of flat array operations over the b
 (segment, pixel) pairs, summed per pixel with ``bincount`` and per piece with ``reduceat``
 (the pairs are kept sorted by piece). The candidate pixels of a refresh are found row by row
 (:func:`reach_pairs`), not from each segment's bounding box. It computes what the earlier torch
-version computed (the same loss, the same Adam): on the 200 benchmark glyphs the two agree to
-1e-3 px, at a fifth of the time (docs/performance.md).
+version computed (the same loss, the same Adam): on the 200 benchmark glyphs the two agree
+within 0.04 px (median 2e-5 px: float32 rounding), in a quarter to a third of the time
+(docs/performance.md).
 
 On the 200-glyph benchmark (``calli bench``) the fit takes the model's Chamfer distance from
 1.05 to 0.80 px (IoU 0.913 → 0.933) and the skeleton's from 1.13 to 0.66 px (IoU 0.906 →
