@@ -1,6 +1,6 @@
 """Batch throughput on this machine: the local pool (1 and 2 workers) and Ray, start-up included.
 
-python bench/throughput.py [--n 200] [--no-ray] [--json out.json]
+python bench/throughput.py [--n 200] [--method model] [--no-ray] [--json out.json]
 
 Each configuration runs ``calli decompose FOLDER -o OUT --no-resume`` in a fresh process over
 ``n`` benchmark glyphs (the default method), timed from launch to exit, so Python start-up, the
@@ -50,18 +50,19 @@ def _cli(src: Path, out: Path, *extra: str) -> float:
     return wall
 
 
-def _startup(src: Path, out: Path) -> float:
+def _startup(src: Path, out: Path, *extra: str) -> float:
     """A one-glyph batch: what a run pays besides its glyphs (start-up, imports, one glyph)."""
     one = src.parent / "one"
     one.mkdir(exist_ok=True)
     first = sorted(src.glob("*.png"))[0]
     shutil.copy(first, one / first.name)
-    return _cli(one, out)
+    return _cli(one, out, *extra)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--method", default=None, help="a -m for calli decompose (default: its own)")
     ap.add_argument("--no-ray", action="store_true")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
@@ -76,9 +77,11 @@ def main() -> None:
         configs = [("local, 1 worker", ["-j", "1"]), ("local, 2 workers", ["-j", "2"])]
         if not args.no_ray:
             configs.append(("Ray on this machine, 2 CPUs", ["-j", "2", "--executor", "ray"]))
+        method = ["-m", args.method] if args.method else []
+        configs = [(label, [*extra, *method]) for label, extra in configs]
         ref = None
-        start = _startup(src, Path(tmp) / "warm")  # also warms the file cache
-        start = _startup(src, Path(tmp) / "warm")
+        start = _startup(src, Path(tmp) / "warm", *method)  # also warms the file cache
+        start = _startup(src, Path(tmp) / "warm", *method)
         for label, extra in configs:
             out = Path(tmp) / label.replace(" ", "_").replace(",", "")
             wall = _cli(src, out, *extra)
@@ -90,11 +93,12 @@ def main() -> None:
                 | {"cpu_s": CPU[-1]}
             )
         if not args.no_ray:
-            rows.append(_ray_steady(src, Path(tmp) / "ray_steady", ref))
+            rows.append(_ray_steady(src, Path(tmp) / "ray_steady", ref, args.method))
     one = rows[0]
     per_glyph = (one["wall_s"] - start) / max(args.n - 1, 1)  # c: core-seconds a glyph
     eff = rows[0]["wall_s"] / (2 * rows[1]["wall_s"])
-    print(f"{args.n} benchmark glyphs, default method (load {os.getloadavg()[0]:.1f})")
+    how = f"-m {args.method}" if args.method else "default method"
+    print(f"{args.n} benchmark glyphs, {how} (load {os.getloadavg()[0]:.1f})")
     # CPU ms/glyph: the run's CPU time (driver and pool workers; a local Ray's raylet and
     # workers are not the driver's children, so not for Ray) over the glyphs
     print("| run | wall s | ms/glyph | glyphs/s | CPU ms/glyph | identical to 1 worker |")
@@ -119,7 +123,7 @@ def main() -> None:
         )
 
 
-def _ray_steady(src: Path, out: Path, ref: dict) -> dict:
+def _ray_steady(src: Path, out: Path, ref: dict, method: str | None) -> dict:
     """Ray already running: the batch alone, in this process."""
     import logging
 
@@ -129,9 +133,12 @@ def _ray_steady(src: Path, out: Path, ref: dict) -> dict:
 
     ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     try:
-        run_batch(image_jobs([src], out / "warm"), "skeleton", executor="ray", workers=2)
+        from calli.pipeline import DEFAULT_METHOD
+
+        how = {"executor": "ray", "workers": 2, "fit": True}
+        run_batch(image_jobs([src], out / "warm"), method or DEFAULT_METHOD, **how)
         t = time.perf_counter()
-        run_batch(image_jobs([src], out), "skeleton", executor="ray", workers=2, resume=False)
+        run_batch(image_jobs([src], out), method or DEFAULT_METHOD, resume=False, **how)
         wall = time.perf_counter() - t
     finally:
         ray.shutdown()
