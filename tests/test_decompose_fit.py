@@ -125,6 +125,19 @@ def test_fit_keeps_multi_segment_strokes_joined_and_lowers_the_loss():
     assert iou(mask, ink(out) >= 0.5) > iou(mask, ink(start) >= 0.5)
 
 
+def test_fit_copes_with_a_dot_a_stroke_off_the_image_and_one_covering_it():
+    mask = _bar()
+    dot = Stroke((Segment((32.0, 32.0), (32.0, 32.0), (32.0, 32.0), 4.0, 4.0),))
+    off = Stroke((Segment((100.0, 100.0), (110.0, 100.0), (120.0, 100.0), 3.0, 3.0),))
+    cover = Stroke((Segment((10.0, 32.0), (32.0, 32.0), (54.0, 32.0), 200.0, 200.0),))
+    for strokes in [(dot, off), (off,), (cover,)]:
+        out = fit_strokes(Strokes(Canvas(64, 64), strokes), mask)
+        for s in out.strokes:
+            assert np.isfinite([c for g in s.segments for p in (g.p0, g.p1, g.p2) for c in p]).all()
+        if strokes == (off,):  # no band at all: nothing moves
+            assert out.strokes == strokes
+
+
 def test_fit_with_no_strokes_or_no_iterations_is_the_identity():
     mask = _bar()
     empty = Strokes(Canvas(64, 64), ())

@@ -155,7 +155,7 @@ def reach_pairs(
     reach = np.sqrt((rs.max(1) + margin) ** 2 + (piece / 2) ** 2) + 0.5  # (N,)
     y0 = np.maximum(np.floor(p[:, :, 1].min(1) - reach), 0).astype(np.int32)
     y1 = np.minimum(np.ceil(p[:, :, 1].max(1) + reach), h - 1).astype(np.int32)
-    rows = int((y1 - y0 + 1).max())
+    rows = max(int((y1 - y0 + 1).max()), 0)  # 0: every segment lies off the image
     yy = y0[:, None] + np.arange(rows, dtype=np.int32)  # (N, R)
     dy = (yy + 0.5)[:, :, None] - p[:, None, :, 1]  # (N, R, S)
     half2 = reach[:, None, None] ** 2 - dy * dy
@@ -234,7 +234,7 @@ def _band(pts: np.ndarray, rad: np.ndarray, mask: np.ndarray) -> _Band:
     # stable, so pairs keep their order within a piece; 16-bit keys sort by radix
     order = np.argsort(q.astype(np.int16) if q.size and q.max() < 2**15 else q, kind="stable")
     q, flat = q[order], flat[keep][order]
-    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])[: len(q)]  # none for an empty band
     in_band = np.zeros(h * w, bool)
     in_band[flat] = True
     pix = np.flatnonzero(in_band)  # the band's pixels, each once
@@ -266,6 +266,8 @@ def _loss_grad(
     ink or not whatever the strokes do (a constant), pixels outside the band are 0.
     """
     q, cnt = band.piece, band.counts
+    if not len(q):  # no stroke edge near the image: nothing to move
+        return band.const / size, np.zeros_like(pts), np.zeros_like(rad)
     pa, pb, ra_q = pts[q], pts[q + 1], rad[q]  # (Q, 2), (Q, 2), (Q,)
     ab_q = pb - pa
     len2 = (ab_q * ab_q).sum(1)
