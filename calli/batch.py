@@ -248,7 +248,9 @@ def run_batch(
         if executor == "ray":
             from calli.batch_ray import run_chunks as ray_chunks
 
-            results = ray_chunks(spec, chunks, address=ray_address, cpus=workers)
+            results = ray_chunks(
+                decompose_chunk, spec, chunks, tries=TRIES, address=ray_address, cpus=workers
+            )
         elif workers > 1 and len(todo) > 1:
             results = _pool_chunks(spec, chunks, workers)
         else:

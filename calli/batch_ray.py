@@ -22,8 +22,10 @@ from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
-from calli.batch import TRIES, Job, Result, Spec, decompose_chunk
 from calli.errors import InputError
+
+# Not importing calli.batch (which imports this module when asked for Ray): run_batch hands
+# over the chunk function and the number of tries, and jobs are calli.batch.Job records.
 
 _FONT_DIR = Path(tempfile.gettempdir()) / "calli-ray-fonts"
 
@@ -39,8 +41,9 @@ def _font_here(name: str, data: bytes) -> Path:
     return path
 
 
-def _chunk_task(spec: Spec, jobs: list[Job], font: bytes | None, images: list) -> list[Result]:
-    """What a Ray worker runs for one chunk: the glyphs come as bytes (see the module)."""
+def _chunk_task(work, spec: tuple, jobs: list, font: bytes | None, images: list) -> list:
+    """What a Ray worker runs for one chunk: ``work`` (calli.batch.decompose_chunk) on glyphs
+    that come as bytes (see the module)."""
     from calli.io import read_image_bytes
 
     if font is not None:
@@ -56,10 +59,10 @@ def _chunk_task(spec: Spec, jobs: list[Job], font: bytes | None, images: list) -
                 )
             except Exception as e:  # reported for this glyph alone
                 greys.append(e)
-    return decompose_chunk(spec, jobs, greys)
+    return work(spec, jobs, greys)
 
 
-def _image_bytes(job: Job) -> bytes | Exception:
+def _image_bytes(job) -> bytes | Exception:
     """The file's bytes, or the error a worker would have hit reading it."""
     p = job.path
     if not p.exists():
@@ -73,9 +76,10 @@ def _image_bytes(job: Job) -> bytes | Exception:
 
 
 def run_chunks(
-    spec: Spec, chunks: list[list[Job]], *, address: str | None = None, cpus: int = 1
-) -> Iterator[tuple[int, list[Result]]]:
-    """Run the chunks on Ray, yielding (chunk index, results) as they finish.
+    work, spec: tuple, chunks: list[list], *, tries: int, address: str | None = None, cpus: int = 1
+) -> Iterator[tuple[int, list]]:
+    """Run ``work(spec, chunk, images)`` for every chunk on Ray, yielding (chunk index, its
+    results) as they finish; a chunk whose worker dies runs up to ``tries`` times.
 
     ``address``: a running cluster ("auto", "ray://host:10001", "host:6379"); None starts a
     local Ray with ``cpus`` CPUs for this batch and stops it afterwards.
@@ -99,7 +103,7 @@ def run_chunks(
             )
         except ConnectionError as e:
             raise InputError(f"cannot reach the Ray cluster at {address}: {e}") from None
-    task = ray.remote(num_cpus=1, max_retries=TRIES - 1, retry_exceptions=False)(_chunk_task)
+    task = ray.remote(num_cpus=1, max_retries=tries - 1, retry_exceptions=False)(_chunk_task)
     running: dict = {}
     try:
         fonts: dict[Path, object] = {}
@@ -118,11 +122,11 @@ def run_chunks(
                     fonts[jobs[0].font] = ray.put(fonts[jobs[0].font])
                 font = fonts[jobs[0].font]
             images = [_image_bytes(j) for j in jobs] if jobs[0].path is not None else []
-            running[task.remote(spec, jobs, font, images)] = i
+            running[task.remote(work, spec, jobs, font, images)] = i
             while len(running) >= limit:
-                yield from _collect(ray, running, chunks)
+                yield from _collect(ray, running, chunks, tries)
         while running:
-            yield from _collect(ray, running, chunks)
+            yield from _collect(ray, running, chunks, tries)
     except BaseException:  # Ctrl-C above all: stop every task still out
         for ref in running:
             ray.cancel(ref, force=True)
@@ -132,13 +136,13 @@ def run_chunks(
             ray.shutdown()
 
 
-def _collect(ray, running: dict, chunks) -> Iterator[tuple[int, list[Result]]]:
+def _collect(ray, running: dict, chunks, tries: int) -> Iterator[tuple[int, list]]:
     (ref,), _ = ray.wait(list(running), num_returns=1)
     i = running.pop(ref)
     try:
         results = ray.get(ref)
     except ray.exceptions.RayError as e:  # the worker died on every try, or Ray itself failed
-        why = f"the worker died ({TRIES} tries): {type(e).__name__}"
+        why = f"the worker died ({tries} tries): {type(e).__name__}"
         results = [(k, None, why) for k in range(len(chunks[i]))]
     yield i, results
 

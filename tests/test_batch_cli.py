@@ -34,9 +34,9 @@ def _lines(res) -> list[str]:
     [
         (["{tmp}/nope.png"], "{tmp}/nope.png: no such file"),
         (["{tmp}/nope.png", "-o", "{tmp}/s.json"], "{tmp}/nope.png: no such file"),
-        (["{tmp}/g.png", "-o", "{tmp}/g.png"], "refusing to write over the input file"),
+        (["{tmp}/g.png", "-o", "{tmp}/g.png"], "refusing to overwrite the input file"),
         (["{tmp}/g.png", "-o", "{tmp}/no/such/s.json"], "the folder {tmp}/no/such does not exist"),
-        (["{tmp}", "-o", "{tmp}"], "refusing to write over the input folder"),
+        (["{tmp}", "-o", "{tmp}"], "refusing to overwrite the input folder"),
     ],
 )
 def test_bad_paths_get_one_line_before_any_work(tmp_path, args, message):

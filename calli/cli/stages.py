@@ -192,7 +192,7 @@ def _check_batch_plumbing(inputs, font, text, output, executor, ray_address) -> 
     for src in inputs:
         if src != "-" and out.exists() and Path(src).exists() and os.path.samefile(src, out):
             what = "folder" if out.is_dir() else "file"
-            raise InputError(f"{out}: refusing to write over the input {what}; choose another -o")
+            raise InputError(f"{out}: refusing to overwrite the input {what}; choose another -o")
     single = (font is not None and text and len(text) == 1) or (
         font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
     )
