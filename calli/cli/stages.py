@@ -26,6 +26,14 @@ from calli.cli._base import (
 # --------------------------------------------------------------------------- commands
 
 
+def _check_executor(value: str) -> str:
+    from calli.batch import EXECUTORS
+
+    if value not in EXECUTORS:
+        raise typer.BadParameter(f"{value!r}: choose one of {', '.join(EXECUTORS)}")
+    return value
+
+
 @app.command()
 def decompose(
     inputs: Annotated[
@@ -98,6 +106,20 @@ def decompose(
     resume: Annotated[
         bool, typer.Option("--resume/--no-resume", help="Batch: skip outputs already finished.")
     ] = True,
+    executor: Annotated[
+        str,
+        typer.Option(
+            "--executor",
+            callback=_check_executor,
+            help="Batch: local (processes here) or ray (pip install 'calli\\[ray]').",
+        ),
+    ] = "local",
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address", help="With --executor ray: a cluster's address; default: a local Ray."
+        ),
+    ] = None,
     rerun: Rerun = None,
 ) -> None:
     """Recover ordered strokes from glyph images: writes calli.strokes v1.
@@ -133,6 +155,7 @@ def decompose(
         if len(inputs) == 1 and inputs[0] != "-" and not Path(inputs[0]).exists():
             raise InputError(f"{inputs[0]}: no such file or folder")
         out = Path(output)
+        _check_batch_plumbing(inputs, font, text, output, executor, ray_address)
         single_font = font is not None and font.is_file() and text and len(text) == 1
         single_image = (
             font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
@@ -172,13 +195,13 @@ def decompose(
                 if text
                 else (lambda f: fonts.charset(charset, f))
             )
-            jobs = batch.font_jobs(files, chars_for, out)
+            jobs = batch.font_jobs(files, chars_for, out, size)
         else:
             jobs = batch.image_jobs([Path(i) for i in inputs], out)
         if not jobs:
             raise InputError("nothing to decompose: no image files found")
         out.mkdir(parents=True, exist_ok=True)
-        report = _run_with_progress(jobs, spec, workers, resume)
+        report = _run_with_progress(jobs, spec, workers, resume, executor, ray_address)
         log(
             f"{len(report.done)} decomposed, {len(report.skipped)} already done, "
             f"{len(report.failed)} failed → {out}"
@@ -210,7 +233,32 @@ def _reference_summary(outputs: list[Path]) -> str:
     )
 
 
-def _run_with_progress(jobs, spec, workers, resume):
+def _check_batch_plumbing(inputs, font, text, output, executor, ray_address) -> None:
+    """What can be refused before any work: --ray-address alone, a missing single input, an output
+    that would overwrite an input or lies in a missing folder."""
+    import os
+
+    from calli.errors import InputError
+
+    if ray_address and executor != "ray":
+        raise fail("--ray-address goes with --executor ray", 2)
+    if font is None and len(inputs) == 1 and inputs[0] != "-" and not Path(inputs[0]).exists():
+        raise InputError(f"{inputs[0]}: no such file")
+    if output == "-":
+        return
+    out = Path(output)
+    for src in inputs:
+        if src != "-" and out.exists() and Path(src).exists() and os.path.samefile(src, out):
+            what = "folder" if out.is_dir() else "file"
+            raise InputError(f"{out}: refusing to overwrite the input {what}; choose another -o")
+    single = (font is not None and text and len(text) == 1) or (
+        font is None and len(inputs) == 1 and (inputs[0] == "-" or Path(inputs[0]).is_file())
+    )
+    if single and not out.is_dir() and not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise InputError(f"{out}: the folder {out.parent} does not exist")
+
+
+def _run_with_progress(jobs, spec, workers, resume, executor, ray_address):
     from rich.progress import TextColumn, TimeRemainingColumn
 
     from calli.batch import run_batch
@@ -224,6 +272,8 @@ def _run_with_progress(jobs, spec, workers, resume):
             workers=workers,
             resume=resume,
             progress=lambda name: bar.update(task, advance=1, description=name[-40:]),
+            executor=executor,
+            ray_address=ray_address,
         )
 
 
