@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from calli.bench import groundtruth as gt
+from calli.bench import percharacter
 from calli.bench.metrics import aggregate, evaluate
 from calli.errors import InputError
 from calli.formats import Strokes
@@ -40,6 +41,9 @@ MEM_GLYPHS = 3
 COLUMNS = (
     ("method", "method"),
     ("n", "n"),
+    ("count_exact", "count-exact"),
+    ("glyph_exact", "glyph-exact"),
+    ("f1", "stroke F1"),
     ("snr", "SNR"),
     ("abs_log_snr", "|log SNR|"),
     ("cd", "CD"),
@@ -123,11 +127,17 @@ def run_method(
         ms = (time.perf_counter() - t0) * 1e3
         r = evaluate(pred, g)
         r["ms"] = ms
+        r["per_character"] = percharacter.evaluate(pred, g.medians, g.ink.shape)
         results.append(r)
         strokes.append(pred)
         if progress:
             progress(name, i + 1, len(glyphs))
+    pcs = [r["per_character"] for r in results]
+    pc = percharacter.aggregate(pcs)
     row = {"method": name, **aggregate(results)}
+    row.update({k: pc[k] for k in ("count_exact", "glyph_exact", "precision", "recall", "f1")})
+    row["census"] = {k: pc[k] for k in percharacter.CENSUS}
+    row["by_stroke_count"] = percharacter.by_stroke_count(pcs)
     row["ms_per_glyph"] = float(np.mean([r["ms"] for r in results])) if results else math.nan
     row["peak_mb"] = _peak_mb(fn, glyphs[:MEM_GLYPHS]) if glyphs else math.nan
     return MethodResult(name, row, results, strokes)
@@ -179,6 +189,24 @@ def _num(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
+def _clean(d):
+    """JSON-ready: NaN becomes null, at any depth."""
+    if isinstance(d, dict):
+        return {k: _clean(v) for k, v in d.items()}
+    if isinstance(d, list | tuple):
+        return [_clean(v) for v in d]
+    return _num(d)
+
+
+def census_rows(report: Report) -> tuple[list[str], list[list[str]]]:
+    """The error census per method (totals over the glyphs), for a second table."""
+    headers = ["method", *percharacter.CENSUS]
+    return headers, [
+        [m.method, *(str(m.row.get("census", {}).get(k, "–")) for k in percharacter.CENSUS)]
+        for m in report.methods
+    ]
+
+
 def report_json(report: Report) -> dict:
     """The report as JSON-ready data (NaN becomes null)."""
     from calli import __version__
@@ -190,10 +218,8 @@ def report_json(report: Report) -> dict:
         "set": report.set_name,
         "n_glyphs": report.n_glyphs,
         "definitions": "see calli.bench.metrics (module docstring)",
-        "rows": [{k: _num(v) for k, v in m.row.items()} for m in report.methods],
-        "glyphs": {
-            m.method: [{k: _num(v) for k, v in r.items()} for r in m.glyphs] for m in report.methods
-        },
+        "rows": [_clean(m.row) for m in report.methods],
+        "glyphs": {m.method: [_clean(r) for r in m.glyphs] for m in report.methods},
     }
 
 
@@ -204,6 +230,8 @@ def _fmt(key: str, value) -> str:
         return "–"
     if key == "n":
         return str(value)
+    if key in ("count_exact", "glyph_exact"):
+        return f"{100 * value:.1f}%"
     if key == "cd2":
         return f"{value:.1f}"
     if key in ("ms_per_glyph", "peak_mb"):

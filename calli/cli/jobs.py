@@ -178,7 +178,15 @@ def bench(
             table.add_column(h, justify="left" if i == 0 else "right")
         for r in rows:
             table.add_row(*r)
-        Console(highlight=False, width=None if sys.stdout.isatty() else 132).print(table)
+        console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+        console.print(table)
+        headers, rows = bench_run.census_rows(report)
+        census = Table(title="error census (strokes, all glyphs)", title_justify="left")
+        for i, h in enumerate(headers):
+            census.add_column(h, justify="left" if i == 0 else "right")
+        for r in rows:
+            census.add_row(*r)
+        console.print(census)
         if output:
             write_atomic(output, json.dumps(bench_run.report_json(report), indent=1) + "\n")
             log(f"wrote {output}")

@@ -1,6 +1,6 @@
 """Wall time of short calli calls, start-up included (median of N, the calls interleaved).
 
-python bench/cli_startup.py [N]
+python scripts/cli_startup.py [N]
 
 Besides ``calli --help`` and ``calli validate``, a one-glyph ``calli decompose`` (the default
 method, and ``--no-fit``) next to the floor a shell user could hope for: a minimal Python script

@@ -3,7 +3,7 @@
 The bundled examples: 永 (Kaiti, in-distribution reference), 龍 (traditional, AR PL UKai), an
 English cursive word (Dancing Script) and a Tamil letter (Lohit Tamil).
 
-    python bench/generalisation.py [--method skeleton --method skeleton+fit --method model]
+    python scripts/generalisation.py [--method skeleton --method skeleton+fit --method model]
 
 Methods: skeleton, skeleton+fit, model, model-nofit (as in ``calli bench``).
 """

@@ -9,8 +9,8 @@ the glyph's ink). Pen lifts are strokes − 1; ms/glyph times refine() alone, af
 unrefined" writes the coarse strokes after refine's false-break repair but without the policy,
 so that the policy's own share of the gain shows.
 
-    python bench/refine_quality.py [--n 50] [--set kaiti200] [--json OUT]
-    python bench/refine_quality.py --docs docs      # the README images, docs/refine-{tool}.png
+    python scripts/refine_quality.py [--n 50] [--set kaiti200] [--json OUT]
+    python scripts/refine_quality.py --docs docs      # the README images, docs/refine-{tool}.png
 """
 
 from __future__ import annotations

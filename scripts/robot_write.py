@@ -8,7 +8,7 @@ plan's own estimate says how long the real arm would move. The emulator's drawin
 from z through the inverse of width→z) is then compared with ``calli render`` of the same
 trajectory at the same scale.
 
-    python bench/robot_write.py --repeat 3
+    python scripts/robot_write.py --repeat 3
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ fills and only the stop-and-wait round trips (plus the occasional left-space que
 The second figure is what ``calli write`` gets: the same link through ``execute``, which also
 polls the alarms every few commands and waits for each stroke to finish.
 
-    python bench/robot_throughput.py -n 2000
+    python scripts/robot_throughput.py -n 2000
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Known characters: how well the reference strokes land on fonts they were and were not drawn from.
 
-Usage: python bench/reference_quality.py [--n 50] [--n-sets 0] [--workers 2] [--sheets DIR]
+Usage: python scripts/reference_quality.py [--n 50] [--n-sets 0] [--workers 2] [--sheets DIR]
        [--tune] [--only NAME ...] [--methods reference+fit skeleton+fit]
 
 Rows, each decomposed by ``reference+fit`` (the character given) and, for comparison, by the

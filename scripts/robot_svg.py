@@ -8,7 +8,7 @@ every 0.5 mm along every path) and what calli sends now (curves flattened to
 true path, the link time at 250 commands/s, and the arm's motion time from the plan. Then it
 writes each SVG through the emulator over a pty paced at 115200 baud and times the link.
 
-    python bench/robot_svg.py
+    python scripts/robot_svg.py
 """
 
 from __future__ import annotations

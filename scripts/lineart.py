@@ -7,7 +7,7 @@ canvas, centred. These are pictograms and single-line drawings, not script: noth
 a benchmark or training character. For each method it prints the mean IoU of the rendered
 strokes against the drawing's ink, the worst glyph, and the mean stroke count.
 
-    python bench/lineart.py [-m skeleton+fit -m model+fit ...] [--pen 3] [--limit 40]
+    python scripts/lineart.py [-m skeleton+fit -m model+fit ...] [--pen 3] [--limit 40]
 
 A method is a spec string (``skeleton``, ``skeleton+fit``, ``model``, ``model+fit`` …). The same
 script runs on older calli versions (it uses ``pipeline.decomposer(method, weights, fit,

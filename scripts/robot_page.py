@@ -15,7 +15,7 @@ Then it cuts the run (a lost link between glyphs and in the middle of a glyph), 
 compares the result with the uninterrupted drawing. With ``--picture`` it writes the README's
 page picture: calli's render on the left, what the arm drew on the right.
 
-    python bench/robot_page.py --text 永字八法 --tool fude --picture docs/compose-page.png
+    python scripts/robot_page.py --text 永字八法 --tool fude --picture docs/compose-page.png
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Decompose speed in process, on one thread: ms/glyph of each method over the benchmark set.
 
-Usage: python bench/decompose_speed.py [--n 200] [-m skeleton+fit -m skeleton ...] [--profile]
+Usage: python scripts/decompose_speed.py [--n 200] [-m skeleton+fit -m skeleton ...] [--profile]
 
 Every glyph is decomposed by every method in turn (so a busy machine slows them alike), warm
 (each method runs once before the clock starts), through the same entry point as the CLI

@@ -1,6 +1,6 @@
 """Batch throughput on this machine: the local pool (1 and 2 workers) and Ray, start-up included.
 
-python bench/throughput.py [--n 200] [--method model] [--no-ray] [--json out.json]
+python scripts/throughput.py [--n 200] [--method model] [--no-ray] [--json out.json]
 
 Each configuration runs ``calli decompose FOLDER -o OUT --no-resume`` in a fresh process over
 ``n`` benchmark glyphs (the default method), timed from launch to exit, so Python start-up, the
