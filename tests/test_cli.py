@@ -118,8 +118,8 @@ def test_usage_error_exit_code_2(strokes_example):
 
 def test_validate_prints_format(strokes_example, trajectory_example, calibration_example):
     for path, fmt in [
-        (strokes_example, "calli.strokes v2"),
-        (trajectory_example, "calli.trajectory v2"),
+        (strokes_example, "calli.strokes v1 (read as v2)"),
+        (trajectory_example, "calli.trajectory v1 (read as v2)"),
         (calibration_example, "calli.calibration v1"),
     ]:
         res = run(["validate", str(path)])

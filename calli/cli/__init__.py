@@ -6,6 +6,8 @@ This package is the only place that imports typer and rich: ``_base`` holds the 
 conventions, and each module registers its commands on it in pipeline order.
 """
 
+import typer
+
 from calli.cli._base import app
 
 # Importing a module registers its commands; --help lists them in this order.
@@ -22,4 +24,24 @@ __all__ = ["app", "main"]
 
 
 def main() -> None:
-    app(prog_name="calli")
+    """The console script: every usage error is one line on stderr and exit code 2."""
+    import sys
+
+    from calli.cli._base import state
+
+    usage_error = typer.BadParameter.__mro__[1]  # click's UsageError, which typer vendors
+    try:
+        code = app(prog_name="calli", standalone_mode=False)
+    except usage_error as e:
+        if state.debug:
+            raise
+        where = f"; see `{e.ctx.command_path} --help`" if getattr(e, "ctx", None) else ""
+        sys.stderr.write(f"calli: error: {e.format_message().rstrip('.')}{where}\n")
+        sys.exit(2)
+    except typer.Abort:
+        sys.stderr.write("calli: error: interrupted\n")
+        sys.exit(130)
+    except typer.TyperException as e:  # click's other exceptions: their own one-line message
+        sys.stderr.write(f"calli: error: {e.format_message()}\n")
+        sys.exit(getattr(e, "exit_code", 1))
+    sys.exit(code if isinstance(code, int) else 0)

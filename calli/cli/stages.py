@@ -122,7 +122,7 @@ def decompose(
     ] = None,
     rerun: Rerun = None,
 ) -> None:
-    """Recover ordered strokes from glyph images: writes calli.strokes v1.
+    """Recover ordered strokes from glyph images: writes calli.strokes v2.
 
     [dim]calli decompose glyph.png > strokes.json[/dim]
     [dim]calli decompose scans/ -o strokes/ --workers 2[/dim]
@@ -457,8 +457,12 @@ def validate(source: In = "-") -> None:
     with handled():
         from calli import formats
 
-        obj = formats.load(source)
-        typer.echo(f"{obj.format} v{formats.CURRENT[obj.format]}: valid, {_describe(obj)}")
+        raw = formats.read_source(source)
+        obj = formats.loads(raw, str(source))
+        now = formats.CURRENT[obj.format]
+        was = formats.parse_json(raw, str(source)).get("version")
+        read_as = f" (read as v{now})" if was != now else ""
+        typer.echo(f"{obj.format} v{was}{read_as}: valid, {_describe(obj)}")
 
 
 def _describe(obj) -> str:
