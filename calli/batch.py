@@ -109,12 +109,12 @@ def load_job_image(job: Job, size: int | None = None) -> np.ndarray:
 
     if job.path is not None:
         return read_image(job.path)
-    from calli.fonts import _load_font, covered_chars, render_glyph
+    from calli.fonts import covered_chars, load_font, render_glyph
 
     size = job.size if size is None else size
     key = (job.font, size)
     if key not in _FONT_CACHE:
-        _FONT_CACHE[key] = (_load_font(job.font, size), covered_chars(job.font))
+        _FONT_CACHE[key] = (load_font(job.font, size), covered_chars(job.font))
     font, have = _FONT_CACHE[key]
     if job.char not in have:
         raise InputError(f"{job.font.name} has no glyph for {job.char!r} (U+{ord(job.char):04X})")

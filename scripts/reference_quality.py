@@ -41,8 +41,9 @@ _FONT_CACHE: dict = {}
 
 def _image(kind: str, char: str) -> tuple[np.ndarray, object]:
     """(grey image, GT glyph or None) of one character in one row's font."""
-    from calli.bench.build import ensure_font, render_char
     from calli.bench.groundtruth import Glyph, load_set
+    from calli.fonts import render_char
+    from calli.sources import ensure_font
 
     if kind in ("kaiti200", "ukai-trad100"):
         g = next(x for x in load_set(kind) if x.char == char)

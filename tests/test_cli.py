@@ -128,7 +128,7 @@ def test_validate_prints_format(strokes_example, trajectory_example, calibration
 
 def test_validate_stdin(strokes_example):
     res = run(["validate", "-"], input=strokes_example.read_bytes())
-    assert res.exit_code == 0 and "calli.strokes v2" in res.stdout
+    assert res.exit_code == 0 and "calli.strokes v1 (read as v2)" in res.stdout
 
 
 def test_pipe_render_from_stdin(tmp_path, strokes_example):

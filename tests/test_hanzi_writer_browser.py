@@ -52,8 +52,8 @@ writer.animateStroke(0, {onComplete: () => {
 
 @pytest.fixture(scope="module")
 def hanzi_writer_js() -> Path:
-    from calli.bench.build import ensure_npm
     from calli.errors import CalliError
+    from calli.sources import ensure_npm
 
     try:
         return ensure_npm("hanzi-writer", HW_JS_VERSION) / "dist" / "hanzi-writer.min.js"
