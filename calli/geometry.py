@@ -189,13 +189,25 @@ def stamp_discs(img: np.ndarray, xyw: np.ndarray, scale: float = 1.0, value=1) -
 def strokes_mask(strokes: Strokes, shape: tuple[int, int] | None = None) -> np.ndarray:
     """The pixels whose centres lie inside the strokes' discs: (H, W) bool at the canvas size.
 
-    A fast 1× twin of ``calli.render.ink(strokes) > 0.5`` (no supersampling), for decisions
-    made per stroke inside the decomposer.
+    A fast 1× twin of ``calli.render.ink(strokes) > 0.5`` (no supersampling), for decisions made
+    inside the decomposer: the discs are stamped ``0.4`` radii apart along each stroke (their
+    union's edge then wavers by 2 % of a radius), with the pixel maths done in numpy.
     """
+    import cv2
+
     h, w = shape or (strokes.canvas.height_px, strokes.canvas.width_px)
     img = np.zeros((h, w), np.uint8)
-    for s in strokes.strokes:
-        stamp_discs(img, sample_stroke(s, step_px=1.0))
+    one = 1 << STAMP_SHIFT
+    for st in strokes.strokes:
+        if not st.segments:
+            continue
+        step = max(1.0, 0.2 * float(np.median([g.w0 for g in st.segments])))
+        xyw = sample_stroke(st, step_px=step)
+        cx = np.round((xyw[:, 0] - 0.5) * one).astype(np.int64)
+        cy = np.round((xyw[:, 1] - 0.5) * one).astype(np.int64)
+        rr = np.round(np.maximum(xyw[:, 2] / 2.0, 0.5) * one).astype(np.int64)
+        for x, y, r in zip(cx.tolist(), cy.tolist(), rr.tolist(), strict=True):
+            cv2.circle(img, (x, y), r, 1, -1, cv2.LINE_8, STAMP_SHIFT)
     return img > 0
 
 
