@@ -94,27 +94,34 @@ def missing_ink(
     """Glyph ink no stroke covers, in connected pieces of at least ``min_px`` that reach
     farther than ``reach_px`` and ``ratio`` × the ink's radius from the drawn pixels:
     (H, W) bool."""
-    from scipy.ndimage import binary_opening, distance_transform_edt, label, maximum
+    import cv2
 
     drawn = strokes_mask(strokes, mask.shape) if strokes.strokes else np.zeros_like(mask)
-    missing = mask & ~drawn
-    core = binary_opening(missing, structure=np.ones((3, 3), bool))
-    lab, n = label(core, structure=np.ones((3, 3)))
-    if n == 0:
-        return np.zeros_like(mask)
-    sizes = np.bincount(lab.ravel(), minlength=n + 1)
-    away = distance_transform_edt(~drawn) if drawn.any() else np.full(mask.shape, np.inf)
-    reach = np.asarray(maximum(away, lab, index=np.arange(n + 1)))
-    radius = np.asarray(maximum(distance_transform_edt(mask), lab, index=np.arange(n + 1)))
-    big = np.flatnonzero((sizes >= min_px) & (reach >= np.maximum(reach_px, ratio * radius)))
+    missing = (mask & ~drawn).astype(np.uint8)
+    core = cv2.morphologyEx(missing, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    _, lab, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_px)
     big = big[big > 0]
     if len(big) == 0:
         return np.zeros_like(mask)
-    keep = np.isin(lab, big)
-    # Give the skeleton the whole uncovered piece, not only its opened core.
-    from scipy.ndimage import binary_dilation
+    # Distances only now, and with OpenCV's 5×5 metric: most glyphs stop above.
+    away = (
+        cv2.distanceTransform((~drawn).astype(np.uint8), cv2.DIST_L2, 5)
+        if drawn.any()
+        else np.full(mask.shape, np.inf, np.float32)
+    )
+    radius = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    from scipy.ndimage import maximum
 
-    return missing & binary_dilation(keep, structure=np.ones((3, 3), bool), iterations=2)
+    reach = np.asarray(maximum(away, lab, index=big))
+    rad = np.asarray(maximum(radius, lab, index=big))
+    ok = big[reach >= np.maximum(reach_px, ratio * rad)]
+    if len(ok) == 0:
+        return np.zeros_like(mask)
+    keep = np.isin(lab, ok).astype(np.uint8)
+    # Give the skeleton the whole uncovered piece, not only its opened core.
+    grown = cv2.dilate(keep, np.ones((3, 3), np.uint8), iterations=2) > 0
+    return missing.astype(bool) & grown
 
 
 def _polyline(stroke: Stroke) -> np.ndarray:
