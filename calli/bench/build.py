@@ -427,12 +427,12 @@ def check(committed: Path, log=print) -> list[str]:
         return compare(Path(tmp), committed)
 
 
-def main(argv: list[str] | None = None) -> int:
+def run_builder(name: str, doc: str, build_fn, check_fn, argv: list[str] | None = None) -> int:
+    """The command line every data builder shares: build into ``--out``, or ``--check`` that a
+    rebuild in a temporary folder gives the committed files."""
     from calli.resources import data_dir
 
-    parser = argparse.ArgumentParser(
-        prog="python -m calli.bench.build", description=__doc__.split("\n")[0]
-    )
+    parser = argparse.ArgumentParser(prog=f"python -m {name}", description=doc.split("\n")[0])
     parser.add_argument(
         "--out", type=Path, default=data_dir(), help="data root (default: calli/data)"
     )
@@ -443,16 +443,20 @@ def main(argv: list[str] | None = None) -> int:
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
     try:
         if args.check:
-            problems = check(args.out, log=log)
+            problems = check_fn(args.out, log=log)
             for p in problems:
                 print(f"DIFFERS {p}")
             print("check: identical" if not problems else f"check: {len(problems)} differences")
             return 0 if not problems else 1
-        build(args.out, log=log)
+        build_fn(args.out, log=log)
     except CalliError as e:
-        print(f"calli bench build: error: {e}", file=sys.stderr)
+        print(f"{name}: error: {e}", file=sys.stderr)
         return 1
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_builder("calli.bench.build", __doc__, build, check, argv)
 
 
 if __name__ == "__main__":

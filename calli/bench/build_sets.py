@@ -13,7 +13,6 @@ whose strokes were drawn on this very font. The files are those of kaiti200 (``U
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import sys
@@ -22,8 +21,6 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-
-from calli.errors import CalliError
 
 SET_NAME = "ukai-trad100"
 N_GLYPHS = 100
@@ -151,27 +148,9 @@ def check(committed: Path, log=print) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from calli.resources import data_dir
+    from calli.bench.build import run_builder
 
-    parser = argparse.ArgumentParser(
-        prog="python -m calli.bench.build_sets", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("--out", type=Path, default=data_dir(), help="data root")
-    parser.add_argument("--check", action="store_true", help="rebuild and compare with --out")
-    args = parser.parse_args(argv)
-    log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
-    try:
-        if args.check:
-            diff = check(args.out, log=log)
-            for line in diff:
-                print(f"DIFFERS {line}")
-            print("check: identical" if not diff else f"check: {len(diff)} lines differ")
-            return 0 if not diff else 1
-        build(args.out, log=log)
-    except CalliError as e:
-        print(f"calli bench build_sets: error: {e}", file=sys.stderr)
-        return 1
-    return 0
+    return run_builder("calli.bench.build_sets", __doc__, build, check, argv)
 
 
 if __name__ == "__main__":
