@@ -5,6 +5,7 @@ Arrays of segments are (N, 8): x0, y0, x1, y1, x2, y2, w0, w1 (px, full widths).
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace as dc_replace
 
 import numpy as np
@@ -228,9 +229,19 @@ MAX_GAP = 0.12
 MIN_COS = 0.6
 
 
-def _end_dir(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
+def end_direction(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
+    """Unit direction of a polyline at its end (heading out) or its start (heading in)."""
     d = xy[-1] - xy[max(0, len(xy) - 1 - span)] if at_end else xy[min(span, len(xy) - 1)] - xy[0]
     return d / max(float(np.hypot(*d)), 1e-9)
+
+
+def bridge(a: Stroke, b: Stroke) -> tuple[Segment, ...]:
+    """The straight segment from the end of ``a`` to the start of ``b`` (none if they touch)."""
+    s, t = a.segments[-1], b.segments[0]
+    if math.hypot(s.p2[0] - t.p0[0], s.p2[1] - t.p0[1]) <= 1e-6:
+        return ()
+    mid = ((s.p2[0] + t.p0[0]) / 2, (s.p2[1] + t.p0[1]) / 2)
+    return (Segment(s.p2, mid, t.p0, s.w1, t.w0),)
 
 
 def join_false_breaks(strokes: Strokes, mask: np.ndarray) -> Strokes:
@@ -247,7 +258,7 @@ def join_false_breaks(strokes: Strokes, mask: np.ndarray) -> Strokes:
         p, q = a[-1, :2], b[0, :2]
         gap = q - p
         n = float(np.hypot(*gap))
-        da, db = _end_dir(a[:, :2], True), _end_dir(b[:, :2], False)
+        da, db = end_direction(a[:, :2], True), end_direction(b[:, :2], False)
         if n <= MAX_GAP * w:
             g = gap / n if n > 1e-6 else da
             ok_dir = (da @ g) >= MIN_COS and (g @ db) >= MIN_COS if n > 2 else (da @ db) >= MIN_COS
@@ -256,10 +267,7 @@ def join_false_breaks(strokes: Strokes, mask: np.ndarray) -> Strokes:
             xi = np.clip(np.round(line[:, 0]).astype(int), 0, mask.shape[1] - 1)
             yi = np.clip(np.round(line[:, 1]).astype(int), 0, mask.shape[0] - 1)
             if ok_dir and bool((dist[yi, xi] >= 1.0).all()):
-                bridge = Segment(
-                    tuple(p), tuple((p + q) / 2), tuple(q), float(a[-1, 2]), float(b[0, 2])
-                )
-                segs = out[-1].segments + ((bridge,) if n > 1e-6 else ()) + nxt.segments
+                segs = out[-1].segments + bridge(out[-1], nxt) + nxt.segments
                 out[-1] = Stroke(segs)
                 continue
         out.append(nxt)

@@ -277,6 +277,18 @@ def _write_set(
     (folder / "SHA256SUMS").write_text(_sha256sums(folder))
 
 
+def font_record(spec, font: Path, **more) -> dict:
+    """Which font a set was rendered from, for its provenance: package, version, file, hash."""
+    return {
+        "family": spec.family,
+        "debian_package": spec.package,
+        "version": spec.version,
+        "file": spec.path,
+        **more,
+        "sha256": hashlib.sha256(font.read_bytes()).hexdigest(),
+    }
+
+
 def build(out: Path, log=print) -> dict:
     """Fetch, check and write the benchmark set and the manifests under the data root ``out``."""
     spec = FONTS["kaiti"]
@@ -329,13 +341,7 @@ def build(out: Path, log=print) -> dict:
         "ink": "black on white, 8-bit grey, anti-aliased",
         "mapping": "px = X*256/1024, py = (900 - Y)*256/1024 from hanzi-writer-data units",
         "provenance": {
-            "font": {
-                "family": spec.family,
-                "debian_package": spec.package,
-                "version": spec.version,
-                "file": spec.path,
-                "sha256": hashlib.sha256(font.read_bytes()).hexdigest(),
-            },
+            "font": font_record(spec, font),
             "strokes": {"npm_package": HW_PACKAGE, "version": HW_VERSION},
             "stroke_count_check": {
                 "debian_package": UNICODE_PACKAGE,

@@ -95,14 +95,7 @@ def build(out: Path, log=print) -> dict:
         "ink": "black on white, 8-bit grey, anti-aliased",
         "mapping": "px = X*256/1024, py = (900 - Y)*256/1024 from hanzi-writer-data units",
         "provenance": {
-            "font": {
-                "family": spec.family,
-                "debian_package": spec.package,
-                "version": spec.version,
-                "file": spec.path,
-                "index": spec.index,
-                "sha256": hashlib.sha256(font.read_bytes()).hexdigest(),
-            },
+            "font": kb.font_record(spec, font, index=spec.index),
             "strokes": {"npm_package": kb.HW_PACKAGE, "version": kb.HW_VERSION},
             "selection": {
                 "seed": SEED,

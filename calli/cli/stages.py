@@ -242,8 +242,6 @@ def _check_batch_plumbing(inputs, font, text, output, executor, ray_address) -> 
 
     if ray_address and executor != "ray":
         raise fail("--ray-address goes with --executor ray", 2)
-    if font is None and len(inputs) == 1 and inputs[0] != "-" and not Path(inputs[0]).exists():
-        raise InputError(f"{inputs[0]}: no such file")
     if output == "-":
         return
     out = Path(output)

@@ -33,7 +33,13 @@ import numpy as np
 from calli.decompose.preprocess import Prepared, map_strokes_back
 from calli.decompose.spec import DecomposeSpec
 from calli.formats import Canvas, Provenance, Stroke, Strokes, encode_glyph
-from calli.geometry import join_false_breaks, sample_stroke, strokes_mask
+from calli.geometry import (
+    bridge,
+    end_direction,
+    join_false_breaks,
+    sample_stroke,
+    strokes_mask,
+)
 
 #: Uncovered ink in connected pieces at least this large (working px, after a 1-px opening that
 #: drops the slivers anti-aliasing leaves along every edge) gets strokes of its own.
@@ -124,8 +130,14 @@ def missing_ink(
     return missing.astype(bool) & grown
 
 
-def _polyline(stroke: Stroke) -> np.ndarray:
-    return sample_stroke(stroke, 1.0)[:, :2]
+def rules_order(strokes: Sequence[Stroke]) -> list[int]:
+    """Indices of ``strokes`` in the writing rules' order (:mod:`calli.decompose.order`)."""
+    from calli.decompose.order import order_strokes
+
+    polys = [sample_stroke(s, 1.0)[:, :2] for s in strokes]
+    where = {id(p): i for i, p in enumerate(polys)}
+    ys = np.concatenate([p[:, 1] for p in polys if len(p)])
+    return [where[id(p)] for p in order_strokes(polys, float(ys.max() - ys.min() + 1))]
 
 
 def insert_by_rules(strokes: list[Stroke], added: list[Stroke]) -> list[Stroke]:
@@ -135,15 +147,10 @@ def insert_by_rules(strokes: list[Stroke], added: list[Stroke]) -> list[Stroke]:
     ``strokes`` that comes last before it in that order (first, if none does). The order of
     ``strokes`` itself never changes.
     """
-    from calli.decompose.order import order_strokes
-
     if not added:
         return list(strokes)
     every = [*strokes, *added]
-    polys = [_polyline(s) for s in every]
-    where = {id(p): i for i, p in enumerate(polys)}
-    ys = np.concatenate([p[:, 1] for p in polys if len(p)])
-    ranked = [where[id(p)] for p in order_strokes(polys, float(ys.max() - ys.min() + 1))]
+    ranked = rules_order(every)
     n = len(strokes)
     after: dict[int, list[int]] = {}  # index in strokes (-1: the front) → added, in rule order
     last = -1
@@ -165,11 +172,6 @@ def _reversed(stroke: Stroke) -> Stroke:
     )
 
 
-def _end_dir(xy: np.ndarray, at_end: bool, span: int = 6) -> np.ndarray:
-    d = xy[-1] - xy[max(0, len(xy) - 1 - span)] if at_end else xy[min(span, len(xy) - 1)] - xy[0]
-    return d / max(float(np.hypot(*d)), 1e-9)
-
-
 def _continue(strokes: list[Stroke], piece: Stroke) -> bool:
     """Extend the stroke of ``strokes`` that ``piece`` continues (an end within a width of
     one of its ends, heading on the same way), in place; False when none does."""
@@ -179,33 +181,20 @@ def _continue(strokes: list[Stroke], piece: Stroke) -> bool:
         if len(a) < 2 or len(b) < 2:
             continue
         reach = max(4.0, float(max(a[:, 2].max(), b[:, 2].max())))
-        da_end, da_start = _end_dir(a[:, :2], True), _end_dir(a[:, :2], False)
+        da_end, da_start = end_direction(a[:, :2], True), end_direction(a[:, :2], False)
         for rev in (False, True):
             q = b[::-1] if rev else b
-            dq = _end_dir(q[:, :2], False)
+            dq = end_direction(q[:, :2], False)
             if np.hypot(*(q[0, :2] - a[-1, :2])) <= reach and da_end @ dq >= 0.5:
                 p = _reversed(piece) if rev else piece
-                strokes[k] = Stroke(
-                    s.segments + _bridge(s.segments[-1], p.segments[0]) + p.segments
-                )
+                strokes[k] = Stroke(s.segments + bridge(s, p) + p.segments)
                 return True
-            de = _end_dir(q[:, :2], True)
+            de = end_direction(q[:, :2], True)
             if np.hypot(*(q[-1, :2] - a[0, :2])) <= reach and de @ da_start >= 0.5:
                 p = _reversed(piece) if rev else piece
-                strokes[k] = Stroke(
-                    p.segments + _bridge(p.segments[-1], s.segments[0]) + s.segments
-                )
+                strokes[k] = Stroke(p.segments + bridge(p, s) + s.segments)
                 return True
     return False
-
-
-def _bridge(a, b) -> tuple:
-    from calli.formats import Segment
-
-    if np.hypot(a.p2[0] - b.p0[0], a.p2[1] - b.p0[1]) < 1e-6:
-        return ()
-    mid = ((a.p2[0] + b.p0[0]) / 2, (a.p2[1] + b.p0[1]) / 2)
-    return (Segment(a.p2, mid, b.p0, a.w1, b.w0),)
 
 
 def guarantee_ink(
@@ -230,16 +219,9 @@ def guarantee_ink(
 
 def by_rules(work: Strokes) -> Strokes:
     """The strokes in the writing rules' order."""
-    from calli.decompose.order import order_strokes
-
     if len(work.strokes) < 2:
         return work
-    polys = [_polyline(s) for s in work.strokes]
-    where = {id(p): i for i, p in enumerate(polys)}
-    ys = [y for p in polys for y in (p[:, 1].min(), p[:, 1].max())]
-    height = float(max(ys) - min(ys) + 1) if ys else 1.0
-    ordered = order_strokes(polys, height)
-    return replace(work, strokes=tuple(work.strokes[where[id(p)]] for p in ordered))
+    return replace(work, strokes=tuple(work.strokes[i] for i in rules_order(work.strokes)))
 
 
 def finish(
