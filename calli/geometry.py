@@ -38,6 +38,27 @@ def segment_array(stroke: Stroke) -> np.ndarray:
     return np.array([[*s.p0, *s.p1, *s.p2, s.w0, s.w1] for s in stroke.segments], dtype=float)
 
 
+def _sample_segments(a: np.ndarray, step: np.ndarray, opens: np.ndarray) -> np.ndarray:
+    """Points along segments (N, 8) about ``step`` (N,) apart: (M, 3) of x, y, full width.
+
+    A segment that does not open a stroke (``opens`` False) skips its first point, the joint
+    it shares with the one before.
+    """
+    p0, p1, p2 = a[:, None, 0:2], a[:, None, 2:4], a[:, None, 4:6]  # (N, 1, 2)
+    tt = np.linspace(0.0, 1.0, 17)[None, :, None]  # arc length from 16 chords, as arc_length
+    pts = quad_bezier(p0, p1, p2, tt)  # (N, 17, 2)
+    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(1)  # (N,)
+    n = np.maximum(2, np.ceil(length / np.maximum(step, 1e-3)).astype(int) + 1)  # (N,)
+    seg = np.repeat(np.arange(len(n)), n)  # (M0,)
+    first = np.cumsum(n) - n
+    t = (np.arange(len(seg)) - first[seg]) / (n[seg] - 1)  # (M0,) 0..1 within each segment
+    keep = opens[seg] | (t > 0)
+    seg, t = seg[keep], t[keep][:, None]
+    xy = quad_bezier(a[seg, 0:2], a[seg, 2:4], a[seg, 4:6], t)
+    w = a[seg, 6:7] + (a[seg, 7:8] - a[seg, 6:7]) * t
+    return np.column_stack([xy, w])
+
+
 def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     """Points along a stroke about ``step_px`` apart: (M, 3) of x, y, full width (px).
 
@@ -47,19 +68,19 @@ def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     if not stroke.segments:
         return np.zeros((0, 3))
     a = segment_array(stroke)  # (N, 8)
-    p0, p1, p2 = a[:, None, 0:2], a[:, None, 2:4], a[:, None, 4:6]  # (N, 1, 2)
-    tt = np.linspace(0.0, 1.0, 17)[None, :, None]  # arc length from 16 chords, as arc_length
-    pts = quad_bezier(p0, p1, p2, tt)  # (N, 17, 2)
-    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(1)  # (N,)
-    n = np.maximum(2, np.ceil(length / max(step_px, 1e-3)).astype(int) + 1)  # (N,)
-    seg = np.repeat(np.arange(len(n)), n)  # (M0,)
-    first = np.cumsum(n) - n
-    t = (np.arange(len(seg)) - first[seg]) / (n[seg] - 1)  # (M0,) 0..1 within each segment
-    keep = (seg == 0) | (t > 0)  # later segments skip their first point (the shared joint)
-    seg, t = seg[keep], t[keep][:, None]
-    xy = quad_bezier(a[seg, 0:2], a[seg, 2:4], a[seg, 4:6], t)
-    w = a[seg, 6:7] + (a[seg, 7:8] - a[seg, 6:7]) * t
-    return np.column_stack([xy, w])
+    opens = np.zeros(len(a), bool)
+    opens[0] = True
+    return _sample_segments(a, np.full(len(a), float(step_px)), opens)
+
+
+def ink_distance(mask: np.ndarray) -> np.ndarray:
+    """Each ink pixel's exact Euclidean distance to the nearest background pixel of the mask,
+    0 off the ink: (H, W) float64. OpenCV's exact transform, which equals scipy's
+    ``distance_transform_edt`` to float32 rounding in about a fifth of its time."""
+    import cv2
+
+    m = np.asarray(mask).astype(np.uint8)
+    return cv2.distanceTransform(m, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -198,17 +219,27 @@ def strokes_mask(strokes: Strokes, shape: tuple[int, int] | None = None) -> np.n
 
     h, w = shape or (strokes.canvas.height_px, strokes.canvas.width_px)
     img = np.zeros((h, w), np.uint8)
+    drawn = [st for st in strokes.strokes if st.segments]
+    if not drawn:
+        return img > 0
     one = 1 << STAMP_SHIFT
-    for st in strokes.strokes:
-        if not st.segments:
-            continue
-        step = max(1.0, 0.2 * float(np.median([g.w0 for g in st.segments])))
-        xyw = sample_stroke(st, step_px=step)
-        cx = np.round((xyw[:, 0] - 0.5) * one).astype(np.int64)
-        cy = np.round((xyw[:, 1] - 0.5) * one).astype(np.int64)
-        rr = np.round(np.maximum(xyw[:, 2] / 2.0, 0.5) * one).astype(np.int64)
-        for x, y, r in zip(cx.tolist(), cy.tolist(), rr.tolist(), strict=True):
-            cv2.circle(img, (x, y), r, 1, -1, cv2.LINE_8, STAMP_SHIFT)
+    # every stroke's samples at once, each stroke at its own step
+    rows = [[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for st in drawn for g in st.segments]
+    a = np.array(rows, dtype=float)
+    n = np.array([len(st.segments) for st in drawn])
+    first = np.cumsum(n) - n
+    step = np.repeat(
+        [max(1.0, 0.2 * float(np.median(a[f : f + k, 6]))) for f, k in zip(first, n, strict=True)],
+        n,
+    )
+    opens = np.zeros(len(a), bool)
+    opens[first] = True
+    xyw = _sample_segments(a, step, opens)
+    cx = np.round((xyw[:, 0] - 0.5) * one).astype(np.int64)
+    cy = np.round((xyw[:, 1] - 0.5) * one).astype(np.int64)
+    rr = np.round(np.maximum(xyw[:, 2] / 2.0, 0.5) * one).astype(np.int64)
+    for x, y, r in zip(cx.tolist(), cy.tolist(), rr.tolist(), strict=True):
+        cv2.circle(img, (x, y), r, 1, -1, cv2.LINE_8, STAMP_SHIFT)
     return img > 0
 
 

@@ -6,7 +6,7 @@ Every glyph is decomposed by every method in turn (so a busy machine slows them 
 (each method runs once before the clock starts), through the same entry point as the CLI
 (:func:`calli.pipeline.decomposer`), with the image already decoded. ``skeleton+fit`` is the
 default method, ``skeleton`` is it with ``--no-fit``; ``model`` and ``model --no-fit`` need
-torch. ``--profile`` adds a cProfile of the default method: where the time goes.
+torch; ``reference+fit`` is given each glyph's character. ``--profile`` adds a cProfile of the default method: where the time goes.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ VARIANTS = {  # name → (method, fit)
     "skeleton": ("skeleton", False),
     "model": ("model", True),
     "model --no-fit": ("model", False),
+    "reference+fit": ("reference", True),  # the known-character mode: each glyph's character given
 }
 
 
@@ -50,13 +51,13 @@ def main() -> None:
 
         torch.set_num_threads(1)
     for run in runs.values():
-        run(glyphs[idx[0]].image)  # warm: imports, caches
+        run(glyphs[idx[0]].image, char=glyphs[idx[0]].char)  # warm: imports, caches
     times: dict[str, list[float]] = {name: [] for name in names}
     cpu: dict[str, list[float]] = {name: [] for name in names}
     for i in idx:
         for name, run in runs.items():
             t, c = time.perf_counter(), time.process_time()
-            run(glyphs[i].image)
+            run(glyphs[i].image, char=glyphs[i].char)
             times[name].append(time.perf_counter() - t)
             cpu[name].append(time.process_time() - c)
     print(f"{len(idx)} benchmark glyphs, in process, one thread (load {os.getloadavg()[0]:.1f})")

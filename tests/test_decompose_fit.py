@@ -39,7 +39,7 @@ def _curvy() -> Strokes:
 
 def test_snap_moves_an_offset_stroke_onto_the_axis_and_to_the_ends():
     mask = _bar()  # rows 26..37: the axis is y = 32 in continuous px
-    s = snap_to_axis(_line(29.0, 20.0, 44.0, 4.0), mask, distance_transform_edt(mask))
+    (s,) = snap_to_axis([_line(29.0, 20.0, 44.0, 4.0)], mask, distance_transform_edt(mask))
     assert s is not None
     pts = np.array([p for g in s.segments for p in (g.p0, g.p2)])
     assert np.abs(pts[:, 1] - 32.0).max() < 0.75
@@ -49,7 +49,12 @@ def test_snap_moves_an_offset_stroke_onto_the_axis_and_to_the_ends():
 
 def test_snap_drops_a_stroke_off_the_ink():
     mask = _bar()
-    assert snap_to_axis(_line(5.0, 20.0, 44.0, 2.0), mask, distance_transform_edt(mask)) is None
+    off, on = snap_to_axis(
+        [_line(5.0, 20.0, 44.0, 2.0), _line(29.0, 20.0, 44.0, 4.0)],
+        mask,
+        distance_transform_edt(mask),
+    )
+    assert off is None and on is not None  # one miss does not shift the others
 
 
 def test_signed_distance_of_a_straight_segment():

@@ -36,6 +36,7 @@ from calli.formats import Canvas, Provenance, Stroke, Strokes, encode_glyph
 from calli.geometry import (
     bridge,
     end_direction,
+    ink_distance,
     join_false_breaks,
     sample_stroke,
     strokes_mask,
@@ -90,6 +91,15 @@ def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int) -> list[Stroke]:
     return [strokes[i] for i in keep]
 
 
+def _label_max(values: np.ndarray, lab: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """The largest of ``values`` over each labelled piece in ``index``."""
+    flat = lab.ravel()
+    on = flat > 0
+    top = np.full(int(flat.max()) + 1, -np.inf, np.float64)
+    np.maximum.at(top, flat[on], values.ravel()[on])
+    return top[index]
+
+
 def missing_ink(
     strokes: Strokes,
     mask: np.ndarray,
@@ -117,10 +127,7 @@ def missing_ink(
         else np.full(mask.shape, np.inf, np.float32)
     )
     radius = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
-    from scipy.ndimage import maximum
-
-    reach = np.asarray(maximum(away, lab, index=big))
-    rad = np.asarray(maximum(radius, lab, index=big))
+    reach, rad = _label_max(away, lab, big), _label_max(radius, lab, big)
     ok = big[reach >= np.maximum(reach_px, ratio * rad)]
     if len(ok) == 0:
         return np.zeros_like(mask)
@@ -240,10 +247,8 @@ def finish(
     mask = prep.mask
     strokes = list(proposed)
     if recipe.snap and strokes:
-        from scipy.ndimage import distance_transform_edt
-
-        dt = distance_transform_edt(mask)
-        strokes = [t for t in (snap_to_axis(s, mask, dt) for s in strokes) if t is not None]
+        dt = ink_distance(mask)
+        strokes = [t for t in snap_to_axis(strokes, mask, dt) if t is not None]
     if recipe.prune_px and strokes:
         strokes = prune(strokes, mask, recipe.prune_px)
     work = Strokes(Canvas(mask.shape[1], mask.shape[0]), tuple(strokes))

@@ -38,12 +38,13 @@ Coordinates are the mask's continuous px: pixel (i, j) has its centre at (j + 0.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from calli.formats import Segment, Stroke, Strokes
-from calli.geometry import sample_stroke
+from calli.geometry import sample_stroke, translate
 
 ITERS = 8  # Adam steps
 LR_PX = 0.5  # Adam's step size at the start, px
@@ -66,14 +67,26 @@ _B = np.stack([(1 - _T) ** 2, 2 * (1 - _T) * _T, _T**2])  # (3, S) Bézier weigh
 # --------------------------------------------------------------------------- snap
 
 
-def snap_to_axis(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> Stroke | None:
-    """The stroke moved onto the glyph's medial axis and refitted; None when it misses the ink.
+def snap_to_axis(
+    strokes: Sequence[Stroke], mask: np.ndarray, dt: np.ndarray
+) -> list[Stroke | None]:
+    """Each stroke moved onto the glyph's medial axis and refitted; None for one that misses
+    the ink. The refits are one call (:func:`calli.decompose.polyline.fit_polylines`).
 
     ``mask`` (H, W) bool ink, ``dt`` its Euclidean distance transform (px).
     """
+    from calli.decompose.polyline import fit_polylines
+
+    lines = [_axis_line(st, mask, dt) for st in strokes]
+    fitted = iter(fit_polylines([q for q in lines if q is not None], dt))
+    return [None if q is None else translate(next(fitted), 0.5, 0.5) for q in lines]
+
+
+def _axis_line(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> np.ndarray | None:
+    """The polyline (pixel indices) of :func:`snap_to_axis` before its fit, or None."""
     from scipy.ndimage import map_coordinates, uniform_filter1d
 
-    from calli.decompose.polyline import extend_to_edge, fit_polyline
+    from calli.decompose.polyline import extend_to_edge
 
     xyw = sample_stroke(stroke, step_px=1.0)
     pts = xyw[:, :2].astype(float) - 0.5  # pixel indices, as the skeleton code works
@@ -99,19 +112,7 @@ def snap_to_axis(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> Stroke | N
     q = q[int(np.argmax(on)) : len(on) - int(np.argmax(on[::-1]))]
     r0 = float(map_coordinates(dt, [[q[0, 1]], [q[0, 0]]], order=1)[0])
     r1 = float(map_coordinates(dt, [[q[-1, 1]], [q[-1, 0]]], order=1)[0])
-    q = extend_to_edge(extend_to_edge(q, mask, True, r0), mask, False, r1)
-    fitted = fit_polyline(q, dt)
-    return Stroke(
-        tuple(
-            replace(
-                g,
-                p0=(g.p0[0] + 0.5, g.p0[1] + 0.5),
-                p1=(g.p1[0] + 0.5, g.p1[1] + 0.5),
-                p2=(g.p2[0] + 0.5, g.p2[1] + 0.5),
-            )
-            for g in fitted.segments
-        )
-    )
+    return extend_to_edge(extend_to_edge(q, mask, True, r0), mask, False, r1)
 
 
 # --------------------------------------------------------------------------- optimise

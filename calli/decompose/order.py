@@ -29,15 +29,16 @@ NEAR = 0.04
 
 
 def _cut(
-    items: list[int], dense: dict[int, np.ndarray], axis: int, tol: float
+    items: list[int], ranked: dict[int, tuple[np.ndarray, np.ndarray]], axis: int, tol: float
 ) -> tuple[float, list[list[int]]]:
     """The best line across ``axis`` (0: a vertical line, 1: a horizontal one) splitting strokes.
 
     Each stroke goes to the side holding most of its length; a line is allowed when no stroke
     has more than ``tol`` px of its length on its other side. The best allowed line leaves the
-    least such length. Returns (cost, [before, after]) or (inf, [items]).
+    least such length. Returns (cost, [before, after]) or (inf, [items]). ``ranked``: each
+    stroke's x and y at 1-px steps, sorted.
     """
-    coords = {i: np.sort(dense[i][:, axis]) for i in items}
+    coords = {i: ranked[i][axis] for i in items}
     lo = min(float(c[0]) for c in coords.values())
     hi = max(float(c[-1]) for c in coords.values())
     lines = np.arange(math.floor(lo) + 1.5, math.ceil(hi) - 1, 1.0)
@@ -135,13 +136,14 @@ def order_strokes(polys: list[np.ndarray], height: float) -> list[np.ndarray]:
     strokes that no line separates are ordered by :func:`_bands`.
     """
     tol = CUT_TOL * height
-    dense = {i: resample_polyline(p, 1.0) for i, p in enumerate(polys)}
+    dense = (resample_polyline(p, 1.0) for p in polys)
+    ranked = {i: (np.sort(d[:, 0]), np.sort(d[:, 1])) for i, d in enumerate(dense)}
 
     def rec(items: list[int]) -> list[int]:
         if len(items) <= 1:
             return items
-        cost_h, by_y = _cut(items, dense, 1, tol)
-        cost_v, by_x = _cut(items, dense, 0, tol)
+        cost_h, by_y = _cut(items, ranked, 1, tol)
+        cost_v, by_x = _cut(items, ranked, 0, tol)
         if math.isfinite(cost_h) or math.isfinite(cost_v):
             groups = by_y if cost_h <= cost_v else by_x
             return [i for grp in groups for i in rec(grp)]

@@ -128,59 +128,112 @@ def extend_to_edge(pts: np.ndarray, mask: np.ndarray, at_start: bool, r: float) 
     return np.vstack([tip, pts]) if at_start else np.vstack([pts, tip])
 
 
-def _quad(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Closed-form least-squares control point at chord-length parameters (ends fixed).
-
-    The error of each point is its distance to the curve at its own parameter, an upper bound
-    of the true distance: cheap, and safe for deciding where to split.
-    """
-    p0, p2 = pts[0], pts[-1]
-    if len(pts) < 3:
-        return p0, (p0 + p2) / 2, p2, np.zeros(len(pts))
-    d = cumulative_length(pts)
-    t = d / d[-1] if d[-1] > 0 else np.linspace(0.0, 1.0, len(pts))
-    u = 1.0 - t
-    a = 2.0 * u * t
-    rhs = pts - np.outer(u * u, p0) - np.outer(t * t, p2)
-    den = float(a @ a)
-    p1 = (a @ rhs) / den if den > 1e-12 else (p0 + p2) / 2
-    curve = np.outer(u * u, p0) + np.outer(a, p1) + np.outer(t * t, p2)
-    return p0, p1, p2, np.hypot(*(curve - pts).T)
-
-
-def fit_polyline(pts: np.ndarray, dt: np.ndarray) -> Stroke:
-    """Quadratic Béziers through a polyline, full widths 2·DT along it.
-
-    Pieces of at most ``_CHUNK`` points are split at their worst point until each fits within
-    ``FIT_TOL_PX`` and its widths vary linearly within ``WIDTH_TOL_PX`` (a dot is fat in the
-    middle). :func:`_quad` is closed form: the general fitter in geometry re-projects and costs
-    about 50× more, too much for a baseline meant to be fast.
-    """
-    from scipy.ndimage import map_coordinates
-
+def _prepare(pts: np.ndarray) -> np.ndarray:
+    """A centreline smoothed (3-point mean inside) and resampled every 3 px."""
     if len(pts) >= 5:
         sm = pts.copy()
         sm[1:-1] = (pts[:-2] + pts[1:-1] + pts[2:]) / 3.0
         pts = sm
-    pts = resample_polyline(pts, 3.0)
+    return resample_polyline(pts, 3.0)
+
+
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The indices lo[k]..hi[k] (inclusive) of every piece, concatenated, and each one's piece."""
+    n = hi - lo + 1
+    piece = np.repeat(np.arange(len(lo)), n)
+    first = np.cumsum(n) - n
+    return lo[piece] + (np.arange(int(n.sum())) - first[piece]), piece
+
+
+def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
+    """Quadratic Béziers through each polyline, full widths 2·DT along it.
+
+    Pieces of at most ``_CHUNK`` points are split at their worst point until each fits within
+    ``FIT_TOL_PX`` and its widths vary linearly within ``WIDTH_TOL_PX`` (a dot is fat in the
+    middle). Each piece's control point is the closed-form least-squares one at chord-length
+    parameters (ends fixed), and its error the distance of each point to the curve at its own
+    parameter: an upper bound of the true distance, cheap, and safe for deciding where to
+    split. The general fitter in geometry re-projects and costs about 50× more, too much for a
+    baseline meant to be fast. All the pieces of all the polylines are fitted together, one
+    round of splitting at a time.
+    """
+    from scipy.ndimage import map_coordinates
+
+    rs = [_prepare(np.asarray(p, dtype=float)) for p in polys]
+    out: list[Stroke | None] = [None] * len(rs)
+    sizes = np.array([len(r) for r in rs], dtype=np.int64)
+    if len(rs) == 0 or sizes.sum() == 0:
+        return [Stroke(()) for _ in rs]
+    pts = np.concatenate([r for r in rs if len(r)]).reshape(-1, 2)
     widths = 2.0 * map_coordinates(dt, [pts[:, 1], pts[:, 0]], order=1, mode="nearest")
     widths = np.maximum(widths, 1.5)
-    if len(pts) < 2:
-        return polyline_to_stroke(pts, widths, tol_px=1.0)
-    segs: list[Segment] = []
+    start = np.cumsum(sizes) - sizes
+    for k in np.flatnonzero(sizes < 2):  # a point (or nothing): the general fitter's answer
+        sl = slice(start[k], start[k] + sizes[k])
+        out[k] = polyline_to_stroke(pts[sl], widths[sl], tol_px=1.0)
+    step = np.diff(pts, axis=0)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
+    many = sizes >= 2
+    lo, hi = start[many], (start + sizes - 1)[many]
+    owner = np.flatnonzero(many)
+    done: list[tuple[int, int, int, np.ndarray]] = []  # (stroke, first point, last, p1)
+    while len(lo):
+        idx, piece = _ranges(lo, hi)
+        p0, p2 = pts[lo], pts[hi]
+        span = arc[hi] - arc[lo]
+        pos = (idx - lo[piece]).astype(float)
+        t = np.where(
+            span[piece] > 0,
+            (arc[idx] - arc[lo][piece]) / np.where(span > 0, span, 1.0)[piece],
+            pos / np.maximum(hi - lo, 1)[piece],
+        )
+        u = 1.0 - t
+        a = 2.0 * u * t
+        rhs = pts[idx] - (u * u)[:, None] * p0[piece] - (t * t)[:, None] * p2[piece]
+        den = np.bincount(piece, a * a, len(lo))
+        num = np.column_stack(
+            [np.bincount(piece, a * rhs[:, 0], len(lo)), np.bincount(piece, a * rhs[:, 1], len(lo))]
+        )
+        ok = (den > 1e-12) & (hi - lo >= 2)
+        p1 = np.where(ok[:, None], num / np.where(ok, den, 1.0)[:, None], (p0 + p2) / 2)
+        res = a[:, None] * p1[piece] - rhs
+        err = np.where((hi - lo >= 2)[piece], np.sqrt(np.einsum("ij,ij->i", res, res)), 0.0)
+        w0, w1 = widths[lo][piece], widths[hi][piece]
+        lerp = w0 + (w1 - w0) * (pos / np.maximum(hi - lo, 1)[piece])
+        bad = np.maximum(
+            err * (1.0 / FIT_TOL_PX), np.abs(widths[idx] - lerp) * (1.0 / WIDTH_TOL_PX)
+        )
+        first = np.cumsum(hi - lo + 1) - (hi - lo + 1)
+        worst = np.maximum.reduceat(bad, first)
+        accept = (hi - lo <= 1) | ((worst <= 1.0) & (hi - lo <= _CHUNK))
+        done += [
+            (int(o), int(i), int(j), q)
+            for o, i, j, q in zip(owner[accept], lo[accept], hi[accept], p1[accept], strict=True)
+        ]
+        # split the others at their worst interior point (the first of equals), or halve them
+        inner = np.where((idx > lo[piece]) & (idx < hi[piece]), bad, -1.0)
+        at = np.maximum.reduceat(inner, first)
+        hit = np.flatnonzero(inner == at[piece])
+        _, one = np.unique(piece[hit], return_index=True)
+        worst_at = idx[hit[one]]
+        k = np.where(worst > 1.0, worst_at, (lo + hi) // 2)
+        split = ~accept
+        lo, hi, owner = (
+            np.concatenate([lo[split], k[split]]),
+            np.concatenate([k[split], hi[split]]),
+            np.concatenate([owner[split], owner[split]]),
+        )
+    done.sort(key=lambda d: (d[0], d[1]))
+    segs: dict[int, list[Segment]] = {}
+    for o, i, j, q in done:
+        segs.setdefault(o, []).append(
+            Segment(tuple(pts[i]), tuple(q), tuple(pts[j]), float(widths[i]), float(widths[j]))
+        )
+    for o, sg in segs.items():
+        out[o] = Stroke(tuple(sg))
+    return [s if s is not None else Stroke(()) for s in out]
 
-    def rec(i: int, j: int) -> None:
-        p0, p1, p2, err = _quad(pts[i : j + 1])
-        lerp = np.linspace(widths[i], widths[j], j - i + 1)
-        bad = np.maximum(err / FIT_TOL_PX, np.abs(widths[i : j + 1] - lerp) / WIDTH_TOL_PX)
-        if j - i <= 1 or (bad.max() <= 1.0 and j - i <= _CHUNK):
-            segs.append(
-                Segment(tuple(p0), tuple(p1), tuple(p2), float(widths[i]), float(widths[j]))
-            )
-            return
-        k = i + 1 + int(np.argmax(bad[1:-1])) if bad.max() > 1.0 else (i + j) // 2
-        rec(i, k)
-        rec(k, j)
 
-    rec(0, len(pts) - 1)
-    return Stroke(tuple(segs))
+def fit_polyline(pts: np.ndarray, dt: np.ndarray) -> Stroke:
+    """One polyline through :func:`fit_polylines`."""
+    return fit_polylines([pts], dt)[0]

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calli.formats import Canvas, Segment, Stroke, Strokes
+from calli.geometry import ink_distance
 
 GLOBAL_ITERS = 12
 STROKE_ITERS = 6
@@ -129,7 +130,6 @@ def _orientation(skel: np.ndarray, win: int = 9) -> np.ndarray:
 
 
 def glyph_axis(mask: np.ndarray) -> Axis:
-    from scipy.ndimage import distance_transform_edt
     from scipy.spatial import cKDTree
     from skimage.morphology import skeletonize
 
@@ -138,7 +138,7 @@ def glyph_axis(mask: np.ndarray) -> Axis:
     m = clean_mask(mask)
     if not m.any():
         m = mask
-    dt = distance_transform_edt(m)
+    dt = ink_distance(m)
     skel = skeletonize(m)
     if not skel.any():
         skel = m.copy()
@@ -205,11 +205,20 @@ def _resample(pts: np.ndarray, step: float) -> np.ndarray:
 
 
 def _tangent_angles(strokes: list[np.ndarray]) -> np.ndarray:
-    out = []
-    for s in strokes:
-        g = np.gradient(s, axis=0) if len(s) > 1 else np.array([[1.0, 0.0]])
-        out.append(np.mod(np.arctan2(g[:, 1], g[:, 0]), np.pi))
-    return np.concatenate(out)
+    """Each point's line direction (rad in [0, π)): ``np.gradient`` along its own stroke (central
+    differences inside, one-sided at the ends; a lone point points along x), all strokes at
+    once."""
+    n = np.array([len(s) for s in strokes])
+    p = np.concatenate(strokes).astype(float)
+    g = np.zeros_like(p)
+    g[1:-1] = (p[2:] - p[:-2]) / 2.0
+    first = np.cumsum(n) - n
+    last = first + n - 1
+    many = n > 1
+    g[first[many]] = p[first[many] + 1] - p[first[many]]
+    g[last[many]] = p[last[many]] - p[last[many] - 1]
+    g[first[~many]] = (1.0, 0.0)
+    return np.mod(np.arctan2(g[:, 1], g[:, 0]), np.pi)
 
 
 def _affine_fit(src: np.ndarray, dst: np.ndarray, wts: np.ndarray) -> np.ndarray:
@@ -246,6 +255,7 @@ def _global_icp(axis: Axis, strokes: list[np.ndarray]) -> list[np.ndarray]:
     angles0 = _tangent_angles(strokes)
     m = np.array([[1.0, 0, 0], [0, 1.0, 0]])
     sizes = np.cumsum([len(s) for s in strokes])[:-1]
+    last = None
     for _ in range(GLOBAL_ITERS):
         p = _apply(m, base)
         tan = np.column_stack([np.cos(angles0), np.sin(angles0)]) @ m[:, :2].T  # (N, 2)
@@ -256,6 +266,10 @@ def _global_icp(axis: Axis, strokes: list[np.ndarray]) -> list[np.ndarray]:
         _, j = cKDTree(p).query(axis.pts)  # each skeleton pixel's nearest reference point
         e = np.hypot(*(axis.pts - p[j]).T)
         keep_r = e <= max(TRIM_K * np.median(e), 2.0)
+        pairs = (q, keep, j, keep_r)
+        if last is not None and all(np.array_equal(a, b) for a, b in zip(pairs, last, strict=True)):
+            break  # the same pairs give the same map: every later round would repeat this one
+        last = pairs
         src = np.vstack([base[keep], base[j[keep_r]]])
         dst = np.vstack([q[keep], axis.pts[keep_r]])
         wts = np.concatenate(
@@ -330,9 +344,14 @@ def _stroke_adjust(
     reach = [max(4.0, STROKE_REACH * w) for w in widths_px]
     thetas = [np.zeros((3, 2)) for _ in strokes]  # per normalised x, y and a shift, px
     done = [False] * len(strokes)
+    last = None
     for _ in range(STROKE_ITERS):
         cur = [p + phi @ th for p, phi, th in zip(strokes, phis, thetas, strict=True)]
-        qs = np.split(nearest_oriented(axis, np.vstack(cur), _tangent_angles(cur)), sizes)
+        near = nearest_oriented(axis, np.vstack(cur), _tangent_angles(cur))
+        if last is not None and np.array_equal(near, last):
+            break  # the same targets give the same maps: every later round would repeat this
+        last = near
+        qs = np.split(near, sizes)
         for k, (p, phi, q, c) in enumerate(zip(strokes, phis, qs, cur, strict=True)):
             if done[k]:
                 continue
@@ -375,20 +394,15 @@ def register(mask: np.ndarray, ref) -> Registration:
 # --------------------------------------------------------------------------- strokes
 
 
-def _to_stroke(poly: np.ndarray, axis: Axis, width_px: float) -> Stroke:
-    """A registered polyline moved onto the medial axis and fitted (straight pieces when the
-    snap finds no ink under it)."""
-    from calli.decompose.fit import snap_to_axis
-
+def _straight(poly: np.ndarray, width_px: float) -> Stroke:
+    """A registered polyline as straight pieces of one width."""
     pts = poly if len(poly) > 1 else np.vstack([poly, poly + [0.5, 0.0]])
-    first = Stroke(
+    return Stroke(
         tuple(
             Segment(tuple(a), tuple((a + b) / 2), tuple(b), width_px, width_px)
             for a, b in itertools.pairwise(pts)
         )
     )
-    snapped = snap_to_axis(first, axis.mask, axis.dt)
-    return snapped if snapped is not None else first
 
 
 def confidence(strokes: Strokes, mask: np.ndarray, residual_px: float) -> Confidence:
@@ -421,9 +435,12 @@ def decompose_reference(prep, ref, fit: bool = True) -> tuple[Strokes, Confidenc
     """Working-canvas strokes of a prepared glyph registered from ``ref``, and their confidence."""
     reg = register(prep.mask, ref)
     h, w = prep.mask.shape
-    strokes = tuple(
-        _to_stroke(p, reg.axis, wd) for p, wd in zip(reg.polylines, reg.widths_px, strict=True)
-    )
+    from calli.decompose.fit import snap_to_axis
+
+    # onto the medial axis and fitted; straight pieces where the snap finds no ink under one
+    first = [_straight(p, wd) for p, wd in zip(reg.polylines, reg.widths_px, strict=True)]
+    snapped = snap_to_axis(first, reg.axis.mask, reg.axis.dt)
+    strokes = tuple(s if s is not None else f for s, f in zip(snapped, first, strict=True))
     work = Strokes(Canvas(w, h), strokes)
     if fit:
         from calli.decompose.fit import fit_strokes

@@ -52,7 +52,7 @@ from calli.decompose.polyline import (
     direction_class,
     douglas_peucker,
     extend_to_edge,
-    fit_polyline,
+    fit_polylines,
     orient,
     radius_at,
 )
@@ -65,7 +65,7 @@ from calli.decompose.skeleton_graph import (
     prune_spurs,
 )
 from calli.formats import Stroke
-from calli.geometry import translate
+from calli.geometry import ink_distance, translate
 
 CORNER_DEG = 40.0
 HOOK_FRAC, HOOK_PX = 0.35, 14.0
@@ -170,13 +170,12 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
 def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
     """Ordered strokes of a boolean ink mask, in its continuous px (pixel (i, j) has its
     centre at (j + 0.5, i + 0.5), as calli's renderer draws)."""
-    from scipy.ndimage import distance_transform_edt
     from skimage.morphology import skeletonize
 
     m = clean_mask(mask)
     if not m.any():
         return ()
-    dt = distance_transform_edt(m)
+    dt = ink_distance(m)
     polys, m_rest = blobs(m, dt)
     skel = skeletonize(m_rest)
     g = pixel_graph(skel)
@@ -201,4 +200,4 @@ def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
     ys = np.nonzero(m.any(axis=1))[0]
     polys = order_strokes(polys, float(ys[-1] - ys[0] + 1))
     # Everything above works in pixel indices; the strokes live in continuous px.
-    return tuple(translate(fit_polyline(p, dt), 0.5, 0.5) for p in polys)
+    return tuple(translate(s, 0.5, 0.5) for s in fit_polylines(polys, dt))

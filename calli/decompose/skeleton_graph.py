@@ -71,87 +71,92 @@ def clean_mask(mask: np.ndarray) -> np.ndarray:
 
 
 def pixel_graph(skel: np.ndarray) -> _Graph:
-    """Nodes (ends, junction clusters, ring anchors) and edges traced between them."""
+    """Nodes (ends, junction clusters, ring anchors) and edges traced between them.
+
+    The tracing walks pixel by pixel in plain Python, so it works on flat indices into Python
+    lists (the padded image's row-major order), not on numpy scalars.
+    """
     from scipy.ndimage import convolve, label
 
     sk = np.pad(np.asarray(skel, bool), 1)
+    w = sk.shape[1]
     nb = convolve(sk.astype(np.uint8), np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]]), mode="constant")
     nb = nb * sk
-    node = np.full(sk.shape, -1, int)
     g = _Graph()
     lab, n_j = label(sk & (nb >= 3), structure=np.ones((3, 3)))
-    members: list[list[tuple[int, int]]] = [[] for _ in range(n_j)]
-    jr, jc = np.nonzero(lab)
-    for r, c, k in zip(jr.tolist(), jc.tolist(), lab[jr, jc].tolist(), strict=True):
-        members[k - 1].append((r, c))
-        node[r, c] = k - 1
+    node = [-1] * sk.size  # flat pixel → its node, -1 for none
+    members: list[list[int]] = [[] for _ in range(n_j)]
+    for f, k in zip(
+        np.flatnonzero(lab).tolist(), lab.ravel()[lab.ravel() > 0].tolist(), strict=True
+    ):
+        members[k - 1].append(f)
+        node[f] = k - 1
     for pix in members:
-        rc = np.array(pix, float)
+        rc = np.array([divmod(f, w) for f in pix], float)
         g.centre.append(np.array([rc[:, 1].mean() - 1, rc[:, 0].mean() - 1]))
         g.junction.append(True)
-    for r, c in zip(*np.nonzero(sk & (nb <= 1)), strict=True):
-        if nb[r, c] == 0:
+    flat_nb = nb.ravel()
+    for f in np.flatnonzero(sk.ravel() & (flat_nb <= 1)).tolist():
+        if flat_nb[f] == 0:
             g.lone.append(len(members))
-        node[r, c] = len(members)
-        members.append([(int(r), int(c))])
-        g.centre.append(np.array([c - 1.0, r - 1.0]))
+        node[f] = len(members)
+        members.append([f])
+        g.centre.append(np.array([f % w - 1.0, f // w - 1.0]))
         g.junction.append(False)
-    seen = np.zeros(sk.shape, bool)
-    pairs: set = set()
+    on = sk.ravel().tolist()
+    seen = bytearray(sk.size)
+    offs = [dr * w + dc for dr, dc in _OFFS]
+    pixel_pairs: set[tuple[int, int]] = set()
+    node_pairs: set[tuple[int, int]] = set()
 
-    def walk(n: int, p, q) -> None:
+    def add_node(f: int) -> int:
+        node[f] = len(g.centre)
+        g.centre.append(np.array([f % w - 1.0, f // w - 1.0]))
+        g.junction.append(False)
+        return node[f]
+
+    def walk(n: int, p: int, q: int) -> None:
         path, prev, cur = [p, q], p, q
         while node[cur] < 0:
-            seen[cur] = True
-            nxt = [
-                (cur[0] + dr, cur[1] + dc)
-                for dr, dc in _OFFS
-                if sk[cur[0] + dr, cur[1] + dc] and (cur[0] + dr, cur[1] + dc) != prev
-            ]
+            seen[cur] = 1
+            nxt = [t for t in (cur + o for o in offs) if on[t] and t != prev]
             nxt = [t for t in nxt if not seen[t] or node[t] >= 0]
             if not nxt:
                 break
             # Prefer a node pixel: it closes the edge where a staircase offers two ways on.
-            nxt.sort(key=lambda t: node[t] < 0)
-            prev, cur = cur, nxt[0]
+            prev, cur = cur, next((t for t in nxt if node[t] >= 0), nxt[0])
             path.append(cur)
-        end = node[cur] if node[cur] >= 0 else _add_node(g, node, cur, False)
-        g.edges.append(_Edge(n, int(end), _xy(path, g, n, int(end))))
+        end = node[cur] if node[cur] >= 0 else add_node(cur)
+        g.edges.append(_Edge(n, end, _xy(path, w, g, n, end)))
 
     for n, pix in enumerate(members):
         for p in pix:
-            for dr, dc in _OFFS:
-                q = (p[0] + dr, p[1] + dc)
-                if not sk[q] or node[q] == n:
+            for o in offs:
+                q = p + o
+                if not on[q] or node[q] == n:
                     continue
                 if node[q] >= 0:
                     key = (min(p, q), max(p, q))
-                    if key not in pairs and (node[q], n) not in pairs:
-                        pairs.add(key)
-                        pairs.add((n, int(node[q])))
-                        g.edges.append(_Edge(n, int(node[q]), _xy([p, q], g, n, int(node[q]))))
+                    if key not in pixel_pairs and (node[q], n) not in node_pairs:
+                        pixel_pairs.add(key)
+                        node_pairs.add((n, node[q]))
+                        g.edges.append(_Edge(n, node[q], _xy([p, q], w, g, n, node[q])))
                 elif not seen[q]:
                     walk(n, p, q)
     # Rings with no node at all: anchor each at its first pixel.
-    for r, c in zip(*np.nonzero(sk & ~seen & (node < 0)), strict=True):
-        if seen[r, c]:
+    left = np.frombuffer(bytes(seen), np.uint8) == 0
+    for f in np.flatnonzero(sk.ravel() & left & (np.array(node) < 0)).tolist():
+        if seen[f]:
             continue
-        a = _add_node(g, node, (r, c), False)
-        q = next((r + dr, c + dc) for dr, dc in _OFFS if sk[r + dr, c + dc])
-        seen[r, c] = True
-        walk(a, (r, c), q)
+        a = add_node(f)
+        q = next(f + o for o in offs if on[f + o])
+        seen[f] = 1
+        walk(a, f, q)
     return g
 
 
-def _add_node(g: _Graph, node: np.ndarray, rc, junction: bool) -> int:
-    node[rc] = len(g.centre)
-    g.centre.append(np.array([rc[1] - 1.0, rc[0] - 1.0]))
-    g.junction.append(junction)
-    return int(node[rc])
-
-
-def _xy(path, g: _Graph, u: int, v: int) -> np.ndarray:
-    pts = np.array([(c - 1.0, r - 1.0) for r, c in path])
+def _xy(path: list[int], w: int, g: _Graph, u: int, v: int) -> np.ndarray:
+    pts = np.array([(f % w - 1.0, f // w - 1.0) for f in path])
     if g.junction[u]:
         pts[0] = g.centre[u]
     if g.junction[v]:
