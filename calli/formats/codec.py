@@ -360,12 +360,13 @@ def dumps(obj: CalliFile) -> str:
 
 def encode_glyph(ink: np.ndarray) -> bytes:
     """A boolean ink mask (True = ink) → 1-bit PNG, black ink on white."""
-    from PIL import Image
+    import cv2
 
-    img = Image.fromarray(~np.asarray(ink, dtype=bool)).convert("1")
-    buf = io.BytesIO()
-    img.save(buf, format="PNG", optimize=True)
-    return buf.getvalue()
+    paper = np.where(np.asarray(ink, dtype=bool), 0, 255).astype(np.uint8)
+    ok, png = cv2.imencode(".png", paper, [cv2.IMWRITE_PNG_BILEVEL, 1])
+    if not ok:  # pragma: no cover - OpenCV encodes any 2-D uint8 image
+        raise ValueError("could not encode the glyph as PNG")
+    return png.tobytes()
 
 
 def decode_glyph(png: bytes) -> np.ndarray:
