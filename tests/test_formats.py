@@ -54,6 +54,27 @@ def test_negative_width_names_path(strokes_example):
     assert _bad(doc) == "x.json: strokes[3].segments[0].w1: must be >= 0"
 
 
+@pytest.mark.parametrize(
+    "field, value, says",
+    [
+        ("w0", -0.5, "w0: must be >= 0"),
+        ("p1", [3.0, True], "p1[1]: must be of type number"),
+        ("p2", [3.0], "p2: has 1 items, at least 2 allowed"),
+        ("w1", "4", "w1: must be of type number"),
+        ("p0", [1e5, 2.0], "p0[0]: must be <= 16384"),
+    ],
+)
+def test_a_bad_later_segment_is_named(strokes_example, field, value, says):
+    # the segments are checked all at once; whatever fails there goes to the schema for its words
+    doc = _doc(strokes_example)
+    n = next(i for i, st in enumerate(doc["strokes"]) if len(st["segments"]) > 1)
+    last = len(doc["strokes"][n]["segments"]) - 1
+    doc["strokes"][n]["segments"][last][field] = value
+    assert f"strokes[{n}].segments[{last}].{says}" in _bad(doc)
+    del doc["strokes"][n]["segments"][last][field]
+    assert f"strokes[{n}].segments[{last}]: missing required field {field!r}" in _bad(doc)
+
+
 def test_nan_coordinate_names_path(strokes_example):
     doc = _doc(strokes_example)
     doc["strokes"][1]["segments"][2]["p1"][0] = math.nan
