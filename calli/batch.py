@@ -109,14 +109,14 @@ def load_job_image(job: Job, size: int | None = None) -> np.ndarray:
 
     if job.path is not None:
         return read_image(job.path)
-    from calli.fonts import covered_chars, load_font, render_glyph
+    from calli.fonts import covers, load_font, render_glyph
 
     size = job.size if size is None else size
     key = (job.font, size)
     if key not in _FONT_CACHE:
-        _FONT_CACHE[key] = (load_font(job.font, size), covered_chars(job.font))
-    font, have = _FONT_CACHE[key]
-    if job.char not in have:
+        _FONT_CACHE[key] = load_font(job.font, size)
+    font = _FONT_CACHE[key]
+    if not covers(job.font, job.char):
         raise InputError(f"{job.font.name} has no glyph for {job.char!r} (U+{ord(job.char):04X})")
     return render_glyph(font, job.char, size)
 

@@ -154,9 +154,9 @@ def _overflow(text: str, placed: int, layout: Layout) -> InputError:
 def glyph_images(font_path: Path, chars: list[str], size: int = GLYPH_PX) -> list[np.ndarray]:
     """Each character drawn from the font as ``calli decompose --font`` draws it (grey [0, 1]);
     every missing character is named at once, before any work."""
-    from calli.fonts import covered_chars, load_font, render_glyph
+    from calli.fonts import covers, load_font, render_glyph
 
-    have = covered_chars(font_path)
+    have = covers(font_path, chars)
     missing = sorted({c for c in chars if c not in have})
     if missing:
         names = ", ".join(f"{c!r} (U+{ord(c):04X})" for c in missing)

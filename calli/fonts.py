@@ -7,6 +7,7 @@ one coordinate frame (for the AR PL fonts this is exactly the hanzi-writer-data 
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -43,30 +44,49 @@ def font_files(path: str | Path) -> list[Path]:
     return [p]
 
 
-def covered_chars(font_path: Path) -> set[str]:
-    """Characters the font maps to a glyph with a non-empty outline."""
+@cache
+def _outlines(font_path: Path):
+    """The font's character map and a per-glyph "has an outline" test (fontTools, lazy: a glyph
+    is decoded only when asked about, so one character costs little in a 20,000-glyph font)."""
+    import logging
+
     from fontTools.ttLib import TTCollection, TTFont
 
+    # Debian's AR PL fonts have 4 stray bytes after their glyf table; fontTools says so, once a
+    # process, to stderr, which a user can do nothing about.
+    logging.getLogger("fontTools.ttLib.tables._g_l_y_f").setLevel(logging.ERROR)
     try:
         font = (
             TTCollection(str(font_path)).fonts[0]
             if font_path.suffix.lower() in (".ttc", ".otc")
             else TTFont(str(font_path), lazy=True)
         )
+        cmap = font.getBestCmap() or {}
+        glyphset = font.getGlyphSet()
     except Exception:
         raise InputError(f"{font_path}: not a readable font") from None
-    cmap = font.getBestCmap() or {}
-    glyphset = font.getGlyphSet()
-    out = set()
-    for code, name in cmap.items():
-        if code < 0x21 or name not in glyphset:
-            continue
-        if "glyf" in font:
-            g = font["glyf"][name]
-            if g.numberOfContours == 0:
-                continue
-        out.add(chr(code))
-    return out
+    glyf = font.get("glyf")
+
+    def drawn(name: str) -> bool:
+        return name in glyphset and (glyf is None or glyf[name].numberOfContours != 0)
+
+    return cmap, drawn
+
+
+def covers(font_path: Path, chars) -> set[str]:
+    """Those of ``chars`` the font maps to a glyph with a non-empty outline."""
+    cmap, drawn = _outlines(Path(font_path))
+    return {
+        c
+        for c in chars
+        if len(c) == 1 and ord(c) >= 0x21 and ord(c) in cmap and drawn(cmap[ord(c)])
+    }
+
+
+def covered_chars(font_path: Path) -> set[str]:
+    """Characters the font maps to a glyph with a non-empty outline."""
+    cmap, _ = _outlines(Path(font_path))
+    return covers(font_path, [chr(code) for code in cmap])
 
 
 def charset(name: str, font_path: Path) -> list[str]:
