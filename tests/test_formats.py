@@ -75,6 +75,16 @@ def test_a_bad_later_segment_is_named(strokes_example, field, value, says):
     assert f"strokes[{n}].segments[{last}]: missing required field {field!r}" in _bad(doc)
 
 
+def test_a_bad_later_stroke_is_named(strokes_example):
+    doc = _doc(strokes_example)
+    doc["strokes"][-1]["segments"] = []
+    n = len(doc["strokes"]) - 1
+    assert f"strokes[{n}].segments: has 0 items, at least 1 allowed" in _bad(doc)
+    doc = _doc(strokes_example)
+    doc["strokes"][-1]["glyph"] = -2
+    assert f"strokes[{n}].glyph: must be >= 0" in _bad(doc)
+
+
 def test_nan_coordinate_names_path(strokes_example):
     doc = _doc(strokes_example)
     doc["strokes"][1]["segments"][2]["p1"][0] = math.nan

@@ -129,14 +129,17 @@ def _is_number(v: Any) -> bool:
 def _segments_valid(doc: dict, version: int) -> bool:
     """Whether every segment of a strokes document passes the schema's segment rules, checked
     all at once with numpy: JSON Schema in Python costs ~50 µs a segment, and a glyph has
-    hundreds. False on anything irregular, so that the schema itself then names the problem."""
+    hundreds. The strokes' own rules too (a non-empty segment list; a glyph index ≥ 0). False on
+    anything irregular, so that the schema itself then names the problem."""
     strokes = doc.get("strokes")
     if type(strokes) is not list:
         return False
     rows = []
     for st in strokes:
         segs = st.get("segments") if type(st) is dict else None
-        if type(segs) is not list:
+        if type(segs) is not list or not segs:
+            return False
+        if "glyph" in st and not (type(st["glyph"]) is int and st["glyph"] >= 0):
             return False
         for g in segs:
             if type(g) is not dict or any(k not in g for k in _SEGMENT_KEYS):
@@ -157,9 +160,10 @@ def _segments_valid(doc: dict, version: int) -> bool:
 
 
 def _one_segment_each(doc: dict) -> dict:
-    """The document with each stroke cut to its first segment (for the rest of the schema)."""
-    cut = [dict(st, segments=st["segments"][:1]) for st in doc["strokes"]]
-    return dict(doc, strokes=cut)
+    """The document cut to its first stroke's first segment, for the rest of the schema (every
+    stroke has passed the stroke rules: segments, and a glyph index if any)."""
+    first = doc["strokes"][:1]
+    return dict(doc, strokes=[dict(st, segments=st["segments"][:1]) for st in first])
 
 
 def validate(doc: Any) -> tuple[str, int]:
