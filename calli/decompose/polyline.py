@@ -44,9 +44,10 @@ def radius_at(dt: np.ndarray, xy) -> float:
     return float(dt[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2].max())
 
 
-def point_at(pts: np.ndarray, s: float) -> np.ndarray:
-    """The point at arc length s (clamped to the end)."""
-    d = cumulative_length(pts)
+def point_at(pts: np.ndarray, s: float, arc: np.ndarray | None = None) -> np.ndarray:
+    """The point at arc length s (clamped to the end); ``arc``: the points' cumulative length,
+    when the caller has it."""
+    d = cumulative_length(pts) if arc is None else arc
     s = min(s, d[-1])
     return np.array([np.interp(s, d, pts[:, 0]), np.interp(s, d, pts[:, 1])])
 
@@ -55,9 +56,10 @@ def direction(
     pts: np.ndarray, r: float, near_k: float = DIR_NEAR, far_k: float = DIR_FAR
 ) -> np.ndarray:
     """Unit direction of a polyline from its first point, measured between near_k·r and far_k·r."""
+    arc = cumulative_length(pts)
     total = path_length(pts)
     near, far = min(near_k * r, 0.3 * total), min(far_k * r + 3.0, total)
-    v = point_at(pts, far) - point_at(pts, near)
+    v = point_at(pts, far, arc) - point_at(pts, near, arc)
     n = np.hypot(*v)
     return v / n if n > 1e-9 else np.array([1.0, 0.0])
 
