@@ -109,7 +109,10 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
     pixel_pairs: set[tuple[int, int]] = set()
     node_pairs: set[tuple[int, int]] = set()
 
+    added: list[int] = []  # pixels made nodes while tracing
+
     def add_node(f: int) -> int:
+        added.append(f)
         node[f] = len(g.centre)
         g.centre.append(np.array([f % w - 1.0, f // w - 1.0]))
         g.junction.append(False)
@@ -144,8 +147,9 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
                 elif not seen[q]:
                     walk(n, p, q)
     # Rings with no node at all: anchor each at its first pixel.
-    left = np.frombuffer(bytes(seen), np.uint8) == 0
-    for f in np.flatnonzero(sk.ravel() & left & (np.array(node) < 0)).tolist():
+    free = sk.ravel() & (np.frombuffer(bytes(seen), np.uint8) == 0)
+    free[[m for pix in members for m in pix] + added] = False  # node pixels
+    for f in np.flatnonzero(free).tolist():
         if seen[f]:
             continue
         a = add_node(f)
