@@ -91,11 +91,11 @@ def covered_chars(font_path: Path) -> set[str]:
 
 def charset(name: str, font_path: Path) -> list[str]:
     """``gb2312`` (the GB2312 hanzi the font covers) or ``all`` (every covered character)."""
-    have = covered_chars(font_path)
     if name.lower() == "gb2312":
+        have = covers(font_path, gb2312_hanzi())  # only these glyphs are read
         return [c for c in gb2312_hanzi() if c in have]
     if name.lower() == "all":
-        return sorted(have)
+        return sorted(covered_chars(font_path))
     raise InputError(f"unknown charset {name!r}; choose gb2312 or all")
 
 
