@@ -84,7 +84,7 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
     nb = nb * sk
     g = _Graph()
     lab, n_j = label(sk & (nb >= 3), structure=np.ones((3, 3)))
-    node = [-1] * sk.size  # flat pixel → its node, -1 for none
+    node: dict[int, int] = {}  # flat pixel → its node (skeleton pixels only)
     members: list[list[int]] = [[] for _ in range(n_j)]
     for f, k in zip(
         np.flatnonzero(lab).tolist(), lab.ravel()[lab.ravel() > 0].tolist(), strict=True
@@ -103,16 +103,13 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
         members.append([f])
         g.centre.append(np.array([f % w - 1.0, f // w - 1.0]))
         g.junction.append(False)
-    on = sk.ravel().tolist()
-    seen = bytearray(sk.size)
+    on = set(np.flatnonzero(sk).tolist())  # the skeleton's pixels
+    seen: set[int] = set()
     offs = [dr * w + dc for dr, dc in _OFFS]
     pixel_pairs: set[tuple[int, int]] = set()
     node_pairs: set[tuple[int, int]] = set()
 
-    added: list[int] = []  # pixels made nodes while tracing
-
     def add_node(f: int) -> int:
-        added.append(f)
         node[f] = len(g.centre)
         g.centre.append(np.array([f % w - 1.0, f // w - 1.0]))
         g.junction.append(False)
@@ -120,41 +117,39 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
 
     def walk(n: int, p: int, q: int) -> None:
         path, prev, cur = [p, q], p, q
-        while node[cur] < 0:
-            seen[cur] = 1
-            nxt = [t for t in (cur + o for o in offs) if on[t] and t != prev]
-            nxt = [t for t in nxt if not seen[t] or node[t] >= 0]
+        while cur not in node:
+            seen.add(cur)
+            nxt = [t for t in (cur + o for o in offs) if t in on and t != prev]
+            nxt = [t for t in nxt if t not in seen or t in node]
             if not nxt:
                 break
             # Prefer a node pixel: it closes the edge where a staircase offers two ways on.
-            prev, cur = cur, next((t for t in nxt if node[t] >= 0), nxt[0])
+            prev, cur = cur, next((t for t in nxt if t in node), nxt[0])
             path.append(cur)
-        end = node[cur] if node[cur] >= 0 else add_node(cur)
+        end = node[cur] if cur in node else add_node(cur)
         g.edges.append(_Edge(n, end, _xy(path, w, g, n, end)))
 
     for n, pix in enumerate(members):
         for p in pix:
             for o in offs:
                 q = p + o
-                if not on[q] or node[q] == n:
+                if q not in on or node.get(q) == n:
                     continue
-                if node[q] >= 0:
+                if q in node:
                     key = (min(p, q), max(p, q))
                     if key not in pixel_pairs and (node[q], n) not in node_pairs:
                         pixel_pairs.add(key)
                         node_pairs.add((n, node[q]))
                         g.edges.append(_Edge(n, node[q], _xy([p, q], w, g, n, node[q])))
-                elif not seen[q]:
+                elif q not in seen:
                     walk(n, p, q)
     # Rings with no node at all: anchor each at its first pixel.
-    free = sk.ravel() & (np.frombuffer(bytes(seen), np.uint8) == 0)
-    free[[m for pix in members for m in pix] + added] = False  # node pixels
-    for f in np.flatnonzero(free).tolist():
-        if seen[f]:
+    for f in sorted(on - seen - node.keys()):
+        if f in seen:
             continue
         a = add_node(f)
-        q = next(f + o for o in offs if on[f + o])
-        seen[f] = 1
+        q = next(f + o for o in offs if f + o in on)
+        seen.add(f)
         walk(a, f, q)
     return g
 
