@@ -8,7 +8,8 @@ unsupervised (the glyph image is the only input):
     Each centreline sample moves along its normal to the nearest ridge of the glyph's distance
     transform (the medial axis), the offsets are smoothed along the stroke, samples off the ink
     at either end are dropped, free ends are continued to the ink's edge, and the polyline is
-    refitted with widths 2·DT (:func:`calli.decompose.polyline.fit_polyline`).
+    refitted with widths 2·DT (:func:`calli.decompose.polyline.fit_polylines`, all of a
+    glyph's strokes in one call).
 ``fit_strokes``
     Test-time optimisation: every knot, control point and knot width of the strokes is moved by
     Adam to minimise the squared difference between a soft rendering and the glyph, with a small

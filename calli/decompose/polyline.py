@@ -234,8 +234,3 @@ def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
     for o, sg in segs.items():
         out[o] = Stroke(tuple(sg))
     return [s if s is not None else Stroke(()) for s in out]
-
-
-def fit_polyline(pts: np.ndarray, dt: np.ndarray) -> Stroke:
-    """One polyline through :func:`fit_polylines`."""
-    return fit_polylines([pts], dt)[0]
