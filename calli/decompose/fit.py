@@ -157,23 +157,25 @@ def reach_pairs(
     reach = np.sqrt((rs.max(1) + margin) ** 2 + (piece / 2) ** 2) + 0.5  # (N,)
     y0 = np.maximum(np.floor(p[:, :, 1].min(1) - reach), 0).astype(np.int32)
     y1 = np.minimum(np.ceil(p[:, :, 1].max(1) + reach), h - 1).astype(np.int32)
-    rows = max(int((y1 - y0 + 1).max()), 0)  # 0: every segment lies off the image
-    yy = y0[:, None] + np.arange(rows, dtype=np.int32)  # (N, R)
-    dy = (yy + 0.5)[:, :, None] - p[:, None, :, 1]  # (N, R, S)
-    half2 = reach[:, None, None] ** 2 - dy * dy
+    nrow = np.maximum(y1 - y0 + 1, 0)  # (N,) rows of each segment (0: off the image)
+    of = np.repeat(np.arange(n, dtype=np.int32), nrow)  # (R,) each (segment, row)'s segment
+    yy = y0[of] + (np.arange(len(of), dtype=np.int32) - (np.cumsum(nrow) - nrow)[of])  # (R,)
+    ps = p[of]  # (R, S, 2)
+    dy = (yy + 0.5)[:, None] - ps[:, :, 1]  # (R, S)
+    half2 = reach[of, None] ** 2 - dy * dy
     half = np.sqrt(np.maximum(half2, 0))
-    xs = p[:, None, :, 0]
-    lo = np.where(half2 >= 0, xs - half, np.inf).min(2)  # (N, R) leftmost reach, continuous px
-    hi = np.where(half2 >= 0, xs + half, -np.inf).max(2)
+    xs = ps[:, :, 0]
+    lo = np.where(half2 >= 0, xs - half, np.inf).min(1)  # (R,) leftmost reach, continuous px
+    hi = np.where(half2 >= 0, xs + half, -np.inf).max(1)
     xlo = np.maximum(np.ceil(lo - 0.5), 0)  # the first pixel whose centre is right of lo
     xhi = np.minimum(np.floor(hi - 0.5), w - 1)
-    live = (yy <= y1[:, None]) & (xhi >= xlo)
-    cnt = np.where(live, xhi - xlo + 1, 0).astype(np.int32).ravel()  # (N·R,) pixels per row
+    live = xhi >= xlo
+    cnt = np.where(live, xhi - xlo + 1, 0).astype(np.int32)  # (R,) pixels per row
     m = int(cnt.sum())
     row = np.repeat(np.arange(cnt.size, dtype=np.int32), cnt)  # (M,) which (segment, row)
     first = np.repeat(np.cumsum(cnt) - cnt, cnt)
-    x = np.repeat(np.where(live, xlo, 0).astype(np.int32).ravel(), cnt) + (np.arange(m) - first)
-    return row // rows, x.astype(np.int32), yy.ravel()[row], cnt.reshape(n, rows).sum(1)
+    x = np.repeat(np.where(live, xlo, 0).astype(np.int32), cnt) + (np.arange(m) - first)
+    return of[row], x.astype(np.int32), yy[row], np.bincount(of, cnt, n).astype(np.int64)
 
 
 def signed_distance(
