@@ -81,6 +81,15 @@ def decompose(
             "--char", help="The character the image shows: its reference strokes are used."
         ),
     ] = None,
+    script: Annotated[
+        str | None,
+        typer.Option(
+            "--script",
+            help="auto, hanzi, latin or other: how the skeleton reads the glyph (auto: from"
+            " --char/--text, else from the image)  \\[default: auto]",
+            show_default=False,
+        ),
+    ] = None,
     reference: Annotated[
         bool,
         typer.Option(
@@ -145,6 +154,7 @@ def decompose(
         # A bare method name is fitted unless --no-fit; a spec string says it all itself.
         bare = "+" not in method
         spec = spec_of(method, weights, fit if fit is not None else (True if bare else None), order)
+        spec = spec.with_options(script=script)
         if font is None and (text or charset):
             raise UsageError("--text and --charset go with --font")
         if font is not None and inputs:

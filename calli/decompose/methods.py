@@ -85,9 +85,13 @@ class SkeletonDecomposer(_Method):
     already in the writing rules' order, so the finish only guarantees the ink and fits."""
 
     def propose(self, prep: Prepared, char: str | None = None) -> list[Stroke]:
+        from calli.decompose.latin import decompose_pen, detect
         from calli.decompose.skeleton import decompose_skeleton
 
-        return list(decompose_skeleton(prep.mask))
+        script = detect(self.spec.script, prep.mask, char)
+        if script == "hanzi":
+            return list(decompose_skeleton(prep.mask))
+        return list(decompose_pen(prep.mask, script))
 
 
 class ModelDecomposer(_Method):
@@ -139,7 +143,9 @@ class ReferenceDecomposer(_Method):
 
     def __init__(self, spec: DecomposeSpec) -> None:
         super().__init__(spec)
-        self.instead = SkeletonDecomposer(DecomposeSpec("skeleton", fit=spec.fit))
+        self.instead = SkeletonDecomposer(
+            DecomposeSpec("skeleton", fit=spec.fit, script=spec.script)
+        )
 
     def __call__(
         self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
@@ -164,7 +170,7 @@ class ReferenceDecomposer(_Method):
             info["fallback"] = f"low confidence: {why}"
         else:
             info["fallback"] = "no reference"
-        out = self.instead(grey, source=source)
+        out = self.instead(grey, source=source, char=char)
         prov = replace(out.provenance, fallback=f"reference: {info['fallback']}")
         return replace(out, provenance=prov, extra={**out.extra, "reference": info})
 

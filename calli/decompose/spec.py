@@ -1,6 +1,6 @@
 """One way to name a decomposer: a frozen spec, parsed from one string form and printed back.
 
-The string form is ``METHOD[+fit][+ORDER][:WEIGHTS]``:
+The string form is ``METHOD[+fit][+ORDER][+SCRIPT][:WEIGHTS]``:
 
 * ``skeleton`` — the classical method, strokes as the skeleton proposes them;
 * ``skeleton+fit`` — the same, its geometry fitted to the glyph (the default);
@@ -8,7 +8,10 @@ The string form is ``METHOD[+fit][+ORDER][:WEIGHTS]``:
 * ``model+fit+rules`` — the same strokes, put in the writing rules' order;
 * ``model+fit:path/to/weights.safetensors`` — another model's weights;
 * ``reference+fit`` — a known character's reference strokes (hanzi-writer-data) registered onto
-  the glyph, in the reference's count and order (falls back to ``skeleton+fit``).
+  the glyph, in the reference's count and order (falls back to ``skeleton+fit``);
+* ``skeleton+fit+latin`` — the skeleton read for one script (``hanzi``, ``latin``, ``other``;
+  :mod:`calli.decompose.latin`); without one the script is ``auto``: the character's when it is
+  known, else detected from the image.
 
 ``str(DecomposeSpec.parse(text))`` gives the canonical form back (``skeleton+rules`` prints as
 ``skeleton``: the rules are the skeleton's own order). The CLI options, batch workers, ``calli
@@ -27,8 +30,13 @@ NATURAL_ORDER = {"skeleton": "rules", "model": "drawn", "reference": "reference"
 #: Methods that take weights.
 WEIGHTED = {"model"}
 ORDERS = ("drawn", "rules")
+#: Scripts a decomposer can be told the glyph is in; "auto" detects it (the default).
+SCRIPTS = ("auto", "hanzi", "latin", "other")
 DEFAULT = "skeleton+fit"
-FORMS = "METHOD[+fit][+rules|+drawn][:WEIGHTS], e.g. skeleton+fit, model+fit+rules"
+FORMS = (
+    "METHOD[+fit][+rules|+drawn][+hanzi|+latin|+other][:WEIGHTS], e.g. skeleton+fit, "
+    "model+fit+rules, skeleton+fit+latin"
+)
 
 
 @dataclass(frozen=True)
@@ -38,15 +46,19 @@ class DecomposeSpec:
     ``method``: a key of ``NATURAL_ORDER``. ``fit``: optimise the strokes' geometry against the
     glyph (:mod:`calli.decompose.fit`). ``order``: "drawn" (the model's own), "rules" (the hanzi
     writing rules of :mod:`calli.decompose.order`), or None for the method's natural order.
-    ``weights``: a weights file for a learned method (None: the shipped ones).
+    ``weights``: a weights file for a learned method (None: the shipped ones). ``script``: one
+    of ``SCRIPTS``; the skeleton reads the glyph by it (the model ignores it).
     """
 
     method: str = "skeleton"
     fit: bool = True
     order: str | None = None
     weights: str | None = None
+    script: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.script not in SCRIPTS:
+            raise UsageError(f"unknown script {self.script!r}; choose one of {', '.join(SCRIPTS)}")
         if self.method not in NATURAL_ORDER:
             known = ", ".join(NATURAL_ORDER)
             raise UsageError(f"unknown method {self.method!r}; choose one of {known}")
@@ -70,17 +82,19 @@ class DecomposeSpec:
         if sep and not weights:
             raise UsageError(f"{text!r}: weights missing after ':' ({FORMS})")
         method, *flags = body.split("+")
-        fit, order = False, None
+        fit, order, script = False, None, None
         for f in flags:
             if f == "fit" and not fit:
                 fit = True
             elif f in ORDERS and order is None:
                 order = f
+            elif f in SCRIPTS and script is None:
+                script = f
             else:
                 raise UsageError(f"{text!r}: unknown or repeated part {f!r} ({FORMS})")
         if not method:
             raise UsageError(f"{text!r}: no method ({FORMS})")
-        return cls(method, fit, order, weights or None)
+        return cls(method, fit, order, weights or None, script or "auto")
 
     @property
     def effective_order(self) -> str:
@@ -90,16 +104,28 @@ class DecomposeSpec:
     @property
     def name(self) -> str:
         """The canonical form without weights: what a stroke file's provenance says."""
-        return self.method + ("+fit" if self.fit else "") + (f"+{self.order}" if self.order else "")
+        return (
+            self.method
+            + ("+fit" if self.fit else "")
+            + (f"+{self.order}" if self.order else "")
+            + (f"+{self.script}" if self.script != "auto" else "")
+        )
 
     def __str__(self) -> str:
         return self.name + (f":{self.weights}" if self.weights else "")
 
     def with_options(
-        self, *, fit: bool | None = None, order: str | None = None, weights: str | None = None
+        self,
+        *,
+        fit: bool | None = None,
+        order: str | None = None,
+        weights: str | None = None,
+        script: str | None = None,
     ) -> DecomposeSpec:
         """A copy with the options that were given (None: keep)."""
         changes: dict = {}
+        if script is not None:
+            changes["script"] = script
         if fit is not None:
             changes["fit"] = fit
         if order is not None:
