@@ -80,13 +80,10 @@ def inversions(seq: list[int]) -> int:
     return sum(1 for i in range(len(seq)) for j in range(i + 1, len(seq)) if seq[i] > seq[j])
 
 
-def evaluate(pred: Strokes, medians, shape: tuple[int, int]) -> dict:
-    """The per-character figures of one prediction against GT medians (px, y down) on ``shape``."""
+def _match(gts: list[np.ndarray], ps: list[np.ndarray], tol: float):
+    """The one-to-one matching (GT index, predicted index) and the GT→P distances."""
     from scipy.optimize import linear_sum_assignment
 
-    h, w = shape
-    tol = MATCH_TOL * max(h, w)
-    gts, ps = _medians(medians), _centrelines(pred, w)
     n_gt, n_pred = len(gts), len(ps)
     d_gp: list[list] = [[None] * n_pred for _ in range(n_gt)]  # GT points to P distances
     cost = np.full((n_gt, n_pred), np.inf)
@@ -100,6 +97,22 @@ def evaluate(pred: Strokes, medians, shape: tuple[int, int]) -> dict:
         big = np.where(cost <= tol, cost, 1e6)
         rows, cols = linear_sum_assignment(big)
         pairs = [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if cost[i, j] <= tol]
+    return pairs, d_gp
+
+
+def match(pred: Strokes, medians, shape: tuple[int, int]) -> list[tuple[int, int]]:
+    """(GT stroke, predicted stroke) pairs of the one-to-one matching, as :func:`evaluate`'s."""
+    h, w = shape
+    return _match(_medians(medians), _centrelines(pred, w), MATCH_TOL * max(h, w))[0]
+
+
+def evaluate(pred: Strokes, medians, shape: tuple[int, int]) -> dict:
+    """The per-character figures of one prediction against GT medians (px, y down) on ``shape``."""
+    h, w = shape
+    tol = MATCH_TOL * max(h, w)
+    gts, ps = _medians(medians), _centrelines(pred, w)
+    n_gt, n_pred = len(gts), len(ps)
+    pairs, d_gp = _match(gts, ps, tol)
     matched_g = {i for i, _ in pairs}
     matched_p = {j for _, j in pairs}
     pairs.sort()

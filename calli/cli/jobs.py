@@ -78,6 +78,44 @@ def train_decompose(
         log(f"weights: {path}")
 
 
+@train_app.command("order")
+def train_order(
+    out: Annotated[Path, typer.Option("--out", help="Run folder (examples, checkpoints).")] = Path(
+        "runs/order"
+    ),
+    glyphs: Annotated[int, typer.Option("--glyphs", min=10, help="train_5000 characters.")] = 1200,
+    epochs: Annotated[int, typer.Option("--epochs", min=1)] = 40,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
+) -> None:
+    """Train the learned stroke order (skeleton+fit+learned) on hanzi-writer-data medians."""
+    with handled():
+        from calli.decompose.learned_train import OrderConfig, train
+
+        cfg = OrderConfig(glyphs=glyphs, epochs=epochs, seed=seed)
+        path = train(cfg, out, resume=resume, log=log)
+        log(f"weights: {path} (copy it and its .json card to weights/ to ship them)")
+
+
+@train_app.command("seg")
+def train_seg(
+    out: Annotated[Path, typer.Option("--out", help="Run folder (examples, checkpoints).")] = Path(
+        "runs/seg"
+    ),
+    glyphs: Annotated[int, typer.Option("--glyphs", min=10, help="train_5000 characters.")] = 2000,
+    epochs: Annotated[int, typer.Option("--epochs", min=1)] = 40,
+    seed: Annotated[int, typer.Option("--seed")] = 1,
+    resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
+) -> None:
+    """Train the learned segmentation (junction pairs, corner cuts) on hanzi-writer-data."""
+    with handled():
+        from calli.decompose.learned_seg_train import SegConfig, train
+
+        cfg = SegConfig(glyphs=glyphs, epochs=epochs, seed=seed)
+        path = train(cfg, out, resume=resume, log=log)
+        log(f"weights: {path} (copy it and its .json card to weights/ to ship them)")
+
+
 @train_app.command("refine")
 def train_refine(
     tool: Tool = "brush",

@@ -84,14 +84,42 @@ class SkeletonDecomposer(_Method):
     """The classical method (:mod:`calli.decompose.skeleton`): strokes already on the axis,
     already in the writing rules' order, so the finish only guarantees the ink and fits."""
 
+    def __init__(self, spec: DecomposeSpec) -> None:
+        super().__init__(spec)
+        if spec.order == "learned":
+            from calli.decompose import learned
+
+            learned.load(spec.weights)  # fail early on missing weights
+            self.weights_id = learned.WEIGHTS_NAME if spec.weights is None else spec.weights
+
     def propose(self, prep: Prepared, char: str | None = None) -> list[Stroke]:
-        from calli.decompose.latin import decompose_pen, detect
+        from calli.decompose.latin import detect
+
+        return self._propose(prep, detect(self.spec.script, prep.mask, char))
+
+    def _propose(self, prep: Prepared, script: str) -> list[Stroke]:
+        from calli.decompose.latin import decompose_pen
         from calli.decompose.skeleton import decompose_skeleton
 
-        script = detect(self.spec.script, prep.mask, char)
         if script == "hanzi":
             return list(decompose_skeleton(prep.mask))
         return list(decompose_pen(prep.mask, script))
+
+    def __call__(
+        self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
+    ) -> Strokes:
+        """With ``+learned``, hanzi strokes are re-ordered by :mod:`calli.decompose.learned`
+        (trained on hanzi only: other scripts keep the pen order)."""
+        from calli.decompose.latin import detect
+
+        prep = prepare(grey)
+        script = detect(self.spec.script, prep.mask, char)
+        out = self._finish(self._propose(prep, script), prep, source)
+        if self.spec.order == "learned" and script == "hanzi":
+            from calli.decompose.learned import reorder
+
+            out = reorder(out, self.spec.weights)
+        return out
 
 
 class ModelDecomposer(_Method):

@@ -167,9 +167,14 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     return polys, rest
 
 
-def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
+def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stroke, ...]:
     """Ordered strokes of a boolean ink mask, in its continuous px (pixel (i, j) has its
-    centre at (j + 0.5, i + 0.5), as calli's renderer draws)."""
+    centre at (j + 0.5, i + 0.5), as calli's renderer draws).
+
+    ``pair(g, dt)`` and ``split(pts, eps, min_piece)`` replace steps 4 and 5 (default: the
+    rules, :func:`pair_branches` and :func:`split_by_grammar`); :mod:`calli.decompose.learned_seg`
+    passes learned ones."""
+    pair, split = pair or pair_branches, split or split_by_grammar
     from scipy.ndimage import distance_transform_edt
     from skimage.morphology import skeletonize
 
@@ -183,7 +188,7 @@ def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
     prune_spurs(g, dt)
     merge_junctions(g, dt)
     prune_spurs(g, dt)
-    link = pair_branches(g, dt)
+    link = pair(g, dt)
     r_med = float(np.median(dt[skel])) if skel.any() else 1.0
     eps, min_piece = max(2.0, 0.5 * r_med), max(8.0, 2.0 * r_med)
     for pts, closed in chains(g, link):
@@ -192,7 +197,7 @@ def decompose_skeleton(mask: np.ndarray) -> tuple[Stroke, ...]:
         elif len(pts) > 1:
             r0, r1 = radius_at(dt, pts[0]), radius_at(dt, pts[-1])
             pts = extend_to_edge(extend_to_edge(pts, m, True, r0), m, False, r1)
-        for piece in split_by_grammar(pts if closed else orient(pts), eps, min_piece):
+        for piece in split(pts if closed else orient(pts), eps, min_piece):
             polys.append(orient(piece))
     for n in g.lone:  # a lone skeleton pixel: a dot
         c = g.centre[n]

@@ -9,6 +9,8 @@ The string form is ``METHOD[+fit][+ORDER][+SCRIPT][:WEIGHTS]``:
 * ``model+fit:path/to/weights.safetensors`` — another model's weights;
 * ``reference+fit`` — a known character's reference strokes (hanzi-writer-data) registered onto
   the glyph, in the reference's count and order (falls back to ``skeleton+fit``);
+* ``skeleton+fit+learned`` — the skeleton's strokes re-ordered by the learned pairwise order
+  (:mod:`calli.decompose.learned`, trained on hanzi-writer-data; ``:WEIGHTS`` names its file);
 * ``skeleton+fit+latin`` — the skeleton read for one script (``hanzi``, ``latin``, ``other``;
   :mod:`calli.decompose.latin`); without one the script is ``auto``: the character's when it is
   known, else detected from the image.
@@ -29,7 +31,9 @@ from calli.errors import UsageError
 NATURAL_ORDER = {"skeleton": "rules", "model": "drawn", "reference": "reference"}
 #: Methods that take weights.
 WEIGHTED = {"model"}
-ORDERS = ("drawn", "rules")
+#: Methods whose strokes the learned order (:mod:`calli.decompose.learned`) may re-order.
+LEARNED_ORDER = {"skeleton"}
+ORDERS = ("drawn", "rules", "learned")
 #: Scripts a decomposer can be told the glyph is in; "auto" detects it (the default).
 SCRIPTS = ("auto", "hanzi", "latin", "other")
 DEFAULT = "skeleton+fit"
@@ -67,12 +71,14 @@ class DecomposeSpec:
         natural = NATURAL_ORDER[self.method]
         if self.order == natural:
             object.__setattr__(self, "order", None)  # canonical: the natural order is implied
-        elif self.order is not None and natural != "drawn":
+        elif self.order == "learned" and self.method not in LEARNED_ORDER:
+            raise UsageError("the learned order re-orders skeleton strokes: skeleton+fit+learned")
+        elif self.order not in (None, "learned") and natural != "drawn":
             raise UsageError(
                 f"{self.method} strokes come in their own order; --order {self.order} needs "
                 "-m model"
             )
-        if self.weights is not None and self.method not in WEIGHTED:
+        if self.weights is not None and self.method not in WEIGHTED and self.order != "learned":
             raise UsageError(f"the {self.method} method takes no weights")
 
     @classmethod

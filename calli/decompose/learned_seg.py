@@ -1,0 +1,306 @@
+"""Learned segmentation decisions over the skeleton's pieces, run in NumPy.
+
+The skeleton method makes two kinds of segmentation decision by rule
+(:mod:`calli.decompose.skeleton`): at each junction, which branch pairs continue as one stroke
+(good continuation up to ``MAX_TURN_DEG``), and at each Douglas–Peucker corner of a chain,
+whether a new stroke starts (the hanzi stroke grammar). Here a small MLP scores each decision
+from hand-built features (:func:`junction_features`, :func:`corner_features`), the rules' own
+decision among them, and the decisions are decoded as the rules decode theirs: pairs greedily
+by probability (each branch once), cuts where the probability passes one half.
+
+The labels come from the ground truth (:func:`label_glyph`): every piece (a branch near its
+junction, the run of a chain between two corners) is assigned the GT median it runs along
+(least mean distance, within ``LABEL_TOL`` radii); a pair continues when both branches run along
+the same GT stroke, a corner is a cut when the pieces on its two sides run along different ones.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from calli.errors import InputError
+
+WEIGHTS_NAME = "seg-v1"
+WORK = 256.0
+N_JUNCTION = 17
+N_CORNER = 16
+LABEL_TOL = 1.6
+
+
+# --------------------------------------------------------------------------- features
+
+
+def _branch_points(g, he, r: float) -> np.ndarray:
+    from calli.decompose.polyline import cumulative_length
+    from calli.decompose.skeleton_graph import _away
+
+    pts = _away(g, he)
+    arc = cumulative_length(pts)
+    sel = (arc >= 0.8 * r) & (arc <= max(4.0 * r, 10.0))
+    return pts[sel] if sel.sum() >= 2 else pts[len(pts) // 3 :]
+
+
+def junctions(g, dt):
+    """Per node with ≥ 3 branches: (node, half-edges, directions, radius, rule links)."""
+    from calli.decompose.polyline import direction, radius_at
+    from calli.decompose.skeleton_graph import pair_branches
+
+    rule = pair_branches(g, dt)
+    out = []
+    for n, hes in enumerate(g.half_edges()):
+        if len(hes) < 3:
+            continue
+        r = max(radius_at(dt, g.centre[n]), 1.0)
+        dirs = [direction(_away_pts(g, he), r) for he in hes]
+        out.append((n, hes, dirs, r, rule))
+    return out
+
+
+def _away_pts(g, he):
+    from calli.decompose.skeleton_graph import _away
+
+    return _away(g, he)
+
+
+def junction_features(g, dt, node, hes, dirs, r, rule, i, j) -> np.ndarray:
+    """Features of continuing branch i into branch j at a junction (order-free)."""
+    from calli.decompose.polyline import path_length
+
+    deg = g.degrees()
+    turn = math.degrees(math.acos(float(np.clip(-dirs[i] @ dirs[j], -1, 1))))
+    turns = sorted(
+        math.degrees(math.acos(float(np.clip(-dirs[a] @ dirs[b], -1, 1))))
+        for a in range(len(hes))
+        for b in range(a + 1, len(hes))
+    )
+    rank = turns.index(turn) / max(len(turns) - 1, 1)
+    best_i = min(
+        math.degrees(math.acos(float(np.clip(-dirs[i] @ dirs[k], -1, 1))))
+        for k in range(len(hes))
+        if k != i
+    )
+    best_j = min(
+        math.degrees(math.acos(float(np.clip(-dirs[j] @ dirs[k], -1, 1))))
+        for k in range(len(hes))
+        if k != j
+    )
+    li, lj = (path_length(_away_pts(g, hes[k])) for k in (i, j))
+    ei, ej = (g.edges[hes[k][0]] for k in (i, j))
+    free_i = deg[ei.v if hes[i][1] == 0 else ei.u] == 1
+    free_j = deg[ej.v if hes[j][1] == 0 else ej.u] == 1
+    a, b = (dirs[i], dirs[j]) if dirs[i][1] <= dirs[j][1] else (dirs[j], dirs[i])
+    la, lb = (li, lj) if dirs[i][1] <= dirs[j][1] else (lj, li)
+    return np.array(
+        [
+            turn / 180.0,
+            rank,
+            len(hes) / 4.0,
+            r / 10.0,
+            *a,
+            *b,
+            min(la, 200.0) / WORK,
+            min(lb, 200.0) / WORK,
+            float(free_i) + float(free_j),
+            float(rule.get(hes[i]) == hes[j]),
+            (best_i + best_j) / 360.0,
+            abs(best_i - best_j) / 180.0,
+            g.centre[node][0] / WORK,
+            g.centre[node][1] / WORK,
+            float(hes[i][0] == hes[j][0]),  # both ends of one edge (a loop)
+        ]
+    )
+
+
+def corner_features(pts, vs, k, arc, rule_cuts, r_med) -> np.ndarray:
+    """Features of cutting the chain ``pts`` at its Douglas–Peucker vertex ``vs[k]``."""
+    from calli.decompose.polyline import direction_class
+
+    a, b = pts[vs[k]] - pts[vs[k - 1]], pts[vs[k + 1]] - pts[vs[k]]
+    na, nb = np.hypot(*a) + 1e-9, np.hypot(*b) + 1e-9
+    turn = math.degrees(math.acos(float(np.clip(a @ b / (na * nb), -1, 1))))
+    cross = float(a[0] * b[1] - a[1] * b[0]) / (na * nb)
+    classes = ("R", "D", "DL", "DR")
+    ca, cb = direction_class(a), direction_class(b)
+    return np.array(
+        [
+            turn / 180.0,
+            cross,
+            *(a / na),
+            *(b / nb),
+            na / WORK,
+            nb / WORK,
+            arc[vs[k]] / WORK,
+            (arc[-1] - arc[vs[k]]) / WORK,
+            r_med / 10.0,
+            float(vs[k] in rule_cuts),
+            float(ca in classes),
+            float(cb in classes),
+            pts[vs[k]][0] / WORK,
+            pts[vs[k]][1] / WORK,
+        ]
+    )
+
+
+def _rule_cut_indices(pts, eps, min_piece) -> set[int]:
+    from calli.decompose.skeleton import split_by_grammar
+
+    pieces = split_by_grammar(pts, eps, min_piece)
+    out, at = set(), 0
+    for p in pieces[:-1]:
+        at += len(p) - 1
+        out.add(at)
+    return out
+
+
+def corner_candidates(pts, eps, min_piece):
+    """(vertices, arc, rule cuts, r_med) of a chain: what corner_features needs."""
+    from calli.decompose.polyline import cumulative_length
+    from calli.decompose.skeleton import corners
+
+    vs = corners(pts, eps, min_piece) if len(pts) >= 3 else [0, len(pts) - 1]
+    return vs, cumulative_length(pts), _rule_cut_indices(pts, eps, min_piece), min_piece / 2.0
+
+
+# --------------------------------------------------------------------------- model
+
+
+def _mlp(x: np.ndarray, w: dict[str, np.ndarray], prefix: str) -> np.ndarray:
+    h = (x - w[f"{prefix}.mean"]) / w[f"{prefix}.scale"]
+    k = 0
+    while f"{prefix}.w{k}" in w:
+        h = h @ w[f"{prefix}.w{k}"].T + w[f"{prefix}.b{k}"]
+        if f"{prefix}.w{k + 1}" in w:
+            h = np.maximum(h, 0.0)
+        k += 1
+    return h[:, 0]
+
+
+def weights_path(name: str = WEIGHTS_NAME) -> Path:
+    from calli.resources import weights_dir
+
+    return weights_dir() / f"{name}.safetensors"
+
+
+@cache
+def load(path: str | None = None) -> dict[str, np.ndarray]:
+    from safetensors.numpy import load_file
+
+    p = Path(path) if path else weights_path()
+    if not p.is_file():
+        raise InputError(f"{p}: no segmentation weights (train them with `calli train seg`)")
+    return load_file(str(p))
+
+
+def learned_pair(w):
+    """A ``pair(g, dt)`` for :func:`decompose_skeleton`: greedy by the model's probability."""
+
+    def pair(g, dt) -> dict:
+        link: dict = {}
+        for _n, hes in enumerate(g.half_edges()):
+            if len(hes) == 2:
+                link[hes[0]], link[hes[1]] = hes[1], hes[0]
+        js = junctions(g, dt)
+        for node, hes, dirs, r, rule in js:
+            cand = [(i, j) for i in range(len(hes)) for j in range(i + 1, len(hes))]
+            x = np.array(
+                [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
+            )
+            p = _mlp(x, w, "junction")
+            used: set[int] = set()
+            for s, (i, j) in sorted(zip(p, cand, strict=True), key=lambda t: -t[0]):
+                if s > 0 and i not in used and j not in used:
+                    used |= {i, j}
+                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
+        return link
+
+    return pair
+
+
+def learned_split(w):
+    """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where p > ½."""
+    import itertools
+
+    def split(pts, eps, min_piece):
+        if len(pts) < 3:
+            return [pts]
+        vs, arc, rule_cuts, r_med = corner_candidates(pts, eps, min_piece)
+        if len(vs) < 3:
+            return [pts]
+        x = np.array(
+            [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
+        )
+        p = _mlp(x, w, "corner")
+        cuts = [0] + [vs[k + 1] for k, s in enumerate(p) if s > 0] + [len(pts) - 1]
+        return [pts[i : j + 1] for i, j in itertools.pairwise(cuts) if j > i]
+
+    return split
+
+
+def decompose(mask: np.ndarray, path: str | None = None):
+    """:func:`decompose_skeleton` with the learned pairing and cuts."""
+    from calli.decompose.skeleton import decompose_skeleton
+
+    w = load(path)
+    return decompose_skeleton(mask, pair=learned_pair(w), split=learned_split(w))
+
+
+# --------------------------------------------------------------------------- labels
+
+
+def _which(points: np.ndarray, dense_gt: list[np.ndarray], tol: float) -> int:
+    """The GT stroke a run of points follows (least mean distance), or -1 when none is near."""
+    if len(points) == 0:
+        return -1
+    best, arg = math.inf, -1
+    for k, d in enumerate(dense_gt):
+        m = float(np.hypot(*(points[:, None, :] - d[None, :, :]).transpose(2, 0, 1)).min(1).mean())
+        if m < best:
+            best, arg = m, k
+    return arg if best <= tol else -1
+
+
+def recorders(medians_work: list[np.ndarray], r_scale: float):
+    """(pair, split, rows): rule decisions as usual, each candidate's features and label in rows.
+
+    ``medians_work``: GT medians in the skeleton's pixel-index frame of the working canvas.
+    """
+    from calli.decompose.skeleton import split_by_grammar
+    from calli.decompose.skeleton_graph import pair_branches
+    from calli.geometry import resample_polyline
+
+    dense = [resample_polyline(m, 1.0) if len(m) > 1 else m for m in medians_work]
+    rows = {"junction": [], "corner": []}
+
+    def pair(g, dt):
+        for node, hes, dirs, r, rule in junctions(g, dt):
+            tol = LABEL_TOL * max(r, r_scale)
+            ids = [_which(_branch_points(g, he, r), dense, tol) for he in hes]
+            for i in range(len(hes)):
+                for j in range(i + 1, len(hes)):
+                    if ids[i] < 0 or ids[j] < 0:
+                        continue
+                    x = junction_features(g, dt, node, hes, dirs, r, rule, i, j)
+                    rows["junction"].append((x, float(ids[i] == ids[j])))
+        return pair_branches(g, dt)
+
+    def split(pts, eps, min_piece):
+        if len(pts) >= 3:
+            vs, arc, rule_cuts, r_med = corner_candidates(pts, eps, min_piece)
+            tol = LABEL_TOL * max(r_med, r_scale)
+            for k in range(1, len(vs) - 1):
+                lo, mid, hi = vs[k - 1], vs[k], vs[k + 1]
+                cut = max(1, int(r_med))
+                before = pts[lo : max(lo + 1, mid - cut)]
+                after = pts[min(hi, mid + cut) : hi + 1]
+                a, b = _which(before, dense, tol), _which(after, dense, tol)
+                if a < 0 or b < 0:
+                    continue
+                x = corner_features(pts, vs, k, arc, rule_cuts, r_med)
+                rows["corner"].append((x, float(a != b)))
+        return split_by_grammar(pts, eps, min_piece)
+
+    return pair, split, rows

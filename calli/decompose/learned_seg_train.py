@@ -1,0 +1,169 @@
+"""Training the learned segmentation (:mod:`calli.decompose.learned_seg`).
+
+The same training glyphs as the learned order (:mod:`calli.decompose.learned_train`): the
+``train_5000`` characters in AR PL KaitiM GB (and AR PL UKai where the outlines agree), each
+render augmented once. The skeleton runs with recording hooks that keep, for every junction
+branch pair and every corner, its features and its label from the GT medians; two MLPs (one per
+decision) learn them with a logistic loss. The examples are cached and every epoch is
+checkpointed, so ``resume`` continues a stopped run.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SegConfig:
+    manifest: str = "train_5000"
+    glyphs: int = 2000
+    ukai_share: float = 0.3
+    seed: int = 1
+    hidden: int = 64
+    layers: int = 2
+    epochs: int = 40
+    batch: int = 256
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+
+
+def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
+    from calli.bench import build as kb
+    from calli.decompose import learned_seg
+    from calli.decompose.learned_train import _augment
+    from calli.decompose.preprocess import prepare
+    from calli.decompose.skeleton import decompose_skeleton
+    from calli.resources import data_dir
+    from calli.sources import FONTS, ensure_font, hanzi_writer_dir
+
+    chars = (data_dir() / "manifests" / f"{cfg.manifest}.txt").read_text("utf-8").split()
+    chars = chars[: cfg.glyphs]
+    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
+    rng = np.random.default_rng(cfg.seed)
+    fonts = {k: ensure_font(k) for k in ("kaiti", "ukai")}
+    rows: dict[str, list] = {"junction": [], "corner": []}
+    n_glyphs, t0 = 0, time.time()
+    for k, ch in enumerate(chars):
+        for key in ["kaiti"] + (["ukai"] if rng.random() < cfg.ukai_share else []):
+            img = kb.render_char(fonts[key], ch, kb.SIZE_PX, index=FONTS[key].index)
+            if key == "ukai" and kb.outline_iou(img, hw[ch]["strokes"]) < 0.97:
+                continue
+            meds = [kb.to_px(m) for m in hw[ch]["medians"]]
+            grey, meds = _augment(img / 255.0, meds, rng)
+            prep = prepare(grey)
+            work = [prep.transform.to_work(m) - 0.5 for m in meds]
+            pair, split, got = learned_seg.recorders(work, 2.0)
+            decompose_skeleton(prep.mask, pair=pair, split=split)
+            for kind in rows:
+                rows[kind] += got[kind]
+            n_glyphs += 1
+        if (k + 1) % 200 == 0:
+            log(f"{k + 1}/{len(chars)} characters, {n_glyphs} glyphs, {time.time() - t0:.0f} s")
+    out = {"stats": np.array([n_glyphs, time.time() - t0])}
+    for kind, rr in rows.items():
+        out[f"{kind}.x"] = np.array([r[0] for r in rr], np.float32)
+        out[f"{kind}.y"] = np.array([r[1] for r in rr], np.float32)
+    return out
+
+
+def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, dict]:
+    """An MLP (logistic loss) on 90 % of the rows; its arrays and held-out scores."""
+    import torch
+
+    rng = np.random.default_rng(cfg.seed)
+    val = rng.random(len(y)) < 0.1
+    mean, scale = x[~val].mean(0), x[~val].std(0) + 1e-6
+    torch.manual_seed(cfg.seed)
+    dims = [x.shape[1]] + [cfg.hidden] * cfg.layers + [1]
+    mods: list = []
+    for a, b in itertools.pairwise(dims):
+        mods += [torch.nn.Linear(a, b), torch.nn.ReLU()]
+    net = torch.nn.Sequential(*mods[:-1])
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start = 0
+    if resume and ckpt.is_file():
+        state = torch.load(ckpt)
+        net.load_state_dict(state["net"])
+        opt.load_state_dict(state["opt"])
+        start = state["epoch"]
+    xt, yt = torch.from_numpy((x - mean) / scale), torch.from_numpy(y)
+    tr, va = np.nonzero(~val)[0], torch.from_numpy(np.nonzero(val)[0])
+    acc = float("nan")
+    for epoch in range(start, cfg.epochs):
+        perm = rng.permutation(tr)
+        for k in range(0, len(perm), cfg.batch):
+            idx = torch.from_numpy(perm[k : k + cfg.batch])
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(xt[idx])[:, 0], yt[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            acc = float(((net(xt[va])[:, 0] > 0).float() == yt[va]).float().mean())
+        if (epoch + 1) % 5 == 0:
+            log(f"{name} epoch {epoch + 1}: held-out accuracy {acc:.4f}")
+        torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1}, ckpt)
+    arrays = {f"{name}.mean": mean.astype(np.float64), f"{name}.scale": scale.astype(np.float64)}
+    for k, lin in enumerate(m for m in net if isinstance(m, torch.nn.Linear)):
+        arrays[f"{name}.w{k}"] = lin.weight.detach().numpy().astype(np.float64)
+        arrays[f"{name}.b{k}"] = lin.bias.detach().numpy().astype(np.float64)
+    # The rules' own decision is a feature: how often they already agree with the labels.
+    rule_col = 11  # the rules' decision, in both feature sets
+    rule_acc = float(np.mean((x[val, rule_col] > 0.5) == (y[val] > 0.5)))
+    scores = {"held_out_accuracy": round(acc, 4), "rules_accuracy": round(rule_acc, 4)}
+    return arrays, {"dims": dims, "rows": len(y), "positives": float(y.mean()), **scores}
+
+
+def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path:
+    import torch
+    from safetensors.numpy import load_file, save_file
+
+    from calli.io import write_atomic
+
+    torch.set_num_threads(1)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cache = out_dir / "examples.safetensors"
+    if resume and cache.is_file():
+        data = load_file(str(cache))
+    else:
+        data = examples(cfg, log)
+        save_file(data, str(cache))
+    t0 = time.time()
+    arrays, info = {}, {}
+    for name in ("junction", "corner"):
+        a, i = fit_mlp(
+            data[f"{name}.x"], data[f"{name}.y"], cfg, out_dir / f"{name}.pt", resume, log, name
+        )
+        arrays.update(a)
+        info[name] = i
+        log(f"{name}: {i}")
+    weights = out_dir / "seg-v1.safetensors"
+    save_file(arrays, str(weights))
+    card = {
+        "format": "calli.seg-model",
+        "version": 1,
+        "config": asdict(cfg),
+        "model": {"kind": "two MLPs over junction-pair and corner features", "inference": "numpy"},
+        "data": {
+            "manifest": cfg.manifest,
+            "characters": cfg.glyphs,
+            "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces",
+            "fonts": ["AR PL KaitiM GB", "AR PL UKai CN (where outline IoU >= 0.97)"],
+            "augmentation": "as calli.decompose.learned_train._augment",
+            "glyphs_rendered": int(data["stats"][0]),
+        },
+        "steps": {"epochs": cfg.epochs, "batch": cfg.batch, "optimizer": "AdamW"},
+        "time_s": {
+            "data": round(float(data["stats"][1]), 1),
+            "training": round(time.time() - t0, 1),
+        },
+        "scores": info,
+    }
+    write_atomic(weights.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
+    log(f"wrote {weights}")
+    return weights
