@@ -25,7 +25,7 @@ from calli.errors import InputError
 
 WEIGHTS_NAME = "order-v1"
 N_STROKE = 16
-N_PAIR = 2 * N_STROKE + 6
+N_PAIR = 2 * N_STROKE + 12
 
 
 def weights_path(name: str = WEIGHTS_NAME) -> Path:
@@ -62,13 +62,30 @@ def stroke_features(lines: list[np.ndarray], size: float) -> np.ndarray:
     return out
 
 
-def pair_features(f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Features of every ordered pair (i ≠ j): (i, j) index arrays and an (M, N_PAIR) array."""
+def pair_features(f: np.ndarray, lines: list[np.ndarray], size: float):
+    """Features of every ordered pair (i ≠ j): (i, j) index arrays and an (M, N_PAIR) array.
+
+    Columns: both strokes' features, box overlaps, start offsets, rank and length differences,
+    then the distance between the starts, from a's end to b's start and from b's end to a's
+    start, whether they cross (away from their ends), and whether either box holds the other.
+    """
+    from calli.decompose.order import _crossing
+    from calli.decompose.polyline import douglas_peucker
+
     n = len(f)
     ii, jj = np.nonzero(~np.eye(n, dtype=bool))
     a, b = f[ii], f[jj]
     ox = np.minimum(a[:, 6], b[:, 6]) - np.maximum(a[:, 4], b[:, 4])  # x overlap of boxes
     oy = np.minimum(a[:, 7], b[:, 7]) - np.maximum(a[:, 5], b[:, 5])
+    simple = [p[douglas_peucker(p, 1.5)] if len(p) > 2 else p for p in lines]
+    cross = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            if len(simple[i]) > 1 and len(simple[j]) > 1:
+                cross[i, j] = cross[j, i] = _crossing(simple[i], simple[j], 0.04 * size)
+    inside = lambda p, q: (  # noqa: E731
+        (p[:, 4] <= q[:, 4]) & (p[:, 5] <= q[:, 5]) & (p[:, 6] >= q[:, 6]) & (p[:, 7] >= q[:, 7])
+    )
     extra = np.column_stack(
         [
             ox,
@@ -77,13 +94,20 @@ def pair_features(f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             a[:, 1] - b[:, 1],
             a[:, 13] - b[:, 13],  # rules' rank difference
             (a[:, 8] - b[:, 8]),
+            np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]),
+            np.hypot(a[:, 2] - b[:, 0], a[:, 3] - b[:, 1]),
+            np.hypot(b[:, 2] - a[:, 0], b[:, 3] - a[:, 1]),
+            cross[ii, jj],
+            inside(a, b).astype(float),
+            inside(b, a).astype(float),
         ]
     )
     return ii, jj, np.hstack([a, b, extra])
 
 
 def _mlp(x: np.ndarray, w: dict[str, np.ndarray]) -> np.ndarray:
-    h = (x - w["mean"]) / w["scale"]
+    d = len(w["mean"])  # weights trained on fewer columns use the first ones
+    h = (x[:, :d] - w["mean"]) / w["scale"]
     k = 0
     while f"w{k}" in w:
         h = h @ w[f"w{k}"].T + w[f"b{k}"]
@@ -99,7 +123,7 @@ def pair_logits(w: dict[str, np.ndarray], lines: list[np.ndarray], size: float) 
     s = np.zeros((n, n))
     if n < 2:
         return s
-    ii, jj, x = pair_features(stroke_features(lines, size))
+    ii, jj, x = pair_features(stroke_features(lines, size), lines, size)
     raw = np.zeros((n, n))
     raw[ii, jj] = _mlp(x, w)
     s = raw - raw.T

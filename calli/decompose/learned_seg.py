@@ -29,6 +29,12 @@ WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
 LABEL_TOL = 1.6
+#: Branches shorter than this many radii always continue (see :func:`learned_pair`).
+STUB_K = 3.0
+#: How sure (|logit|) the model must be to overrule the rules' decision.
+SURE = 2.0
+#: The finish drops strokes that add fewer own ink px than this (stubs left at junctions).
+PRUNE_PX = 80
 
 
 # --------------------------------------------------------------------------- features
@@ -198,6 +204,8 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
 def learned_pair(w):
     """A ``pair(g, dt)`` for :func:`decompose_skeleton`: greedy by the model's probability."""
 
+    from calli.decompose.polyline import path_length
+
     def pair(g, dt) -> dict:
         link: dict = {}
         for _n, hes in enumerate(g.half_edges()):
@@ -211,8 +219,24 @@ def learned_pair(w):
             )
             p = _mlp(x, w, "junction")
             used: set[int] = set()
+            # The rules' pairs stand unless the model is sure they are wrong …
+            for s, (i, j) in zip(p, cand, strict=True):
+                if rule.get(hes[i]) == hes[j] and s > -SURE:
+                    used |= {i, j}
+                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
+            # … and the model adds the pairs it is sure of among the branches left.
             for s, (i, j) in sorted(zip(p, cand, strict=True), key=lambda t: -t[0]):
-                if s > 0 and i not in used and j not in used:
+                if s > SURE and i not in used and j not in used:
+                    used |= {i, j}
+                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
+            # A branch shorter than STUB_K radii is no stroke of its own: it continues into
+            # the free branch it turns least into, whatever the model said.
+            for i in range(len(hes)):
+                if i in used or path_length(_away_pts(g, hes[i])) >= STUB_K * r:
+                    continue
+                free = [j for j in range(len(hes)) if j != i and j not in used]
+                if free:
+                    j = min(free, key=lambda j: float(dirs[i] @ dirs[j]))
                     used |= {i, j}
                     link[hes[i]], link[hes[j]] = hes[j], hes[i]
         return link
@@ -234,7 +258,9 @@ def learned_split(w):
             [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
         )
         p = _mlp(x, w, "corner")
-        cuts = [0] + [vs[k + 1] for k, s in enumerate(p) if s > 0] + [len(pts) - 1]
+        rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
+        keep = [(s > -SURE) if r else (s > SURE) for s, r in zip(p, rule, strict=True)]
+        cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
         return [pts[i : j + 1] for i, j in itertools.pairwise(cuts) if j > i]
 
     return split
@@ -251,16 +277,13 @@ def decompose(mask: np.ndarray, path: str | None = None):
 # --------------------------------------------------------------------------- labels
 
 
-def _which(points: np.ndarray, dense_gt: list[np.ndarray], tol: float) -> int:
+def _which(points: np.ndarray, trees: list, tol: float) -> int:
     """The GT stroke a run of points follows (least mean distance), or -1 when none is near."""
     if len(points) == 0:
         return -1
-    best, arg = math.inf, -1
-    for k, d in enumerate(dense_gt):
-        m = float(np.hypot(*(points[:, None, :] - d[None, :, :]).transpose(2, 0, 1)).min(1).mean())
-        if m < best:
-            best, arg = m, k
-    return arg if best <= tol else -1
+    means = [float(t.query(points)[0].mean()) for t in trees]
+    arg = int(np.argmin(means))
+    return arg if means[arg] <= tol else -1
 
 
 def recorders(medians_work: list[np.ndarray], r_scale: float):
@@ -272,7 +295,9 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
     from calli.decompose.skeleton_graph import pair_branches
     from calli.geometry import resample_polyline
 
-    dense = [resample_polyline(m, 1.0) if len(m) > 1 else m for m in medians_work]
+    from scipy.spatial import cKDTree
+
+    dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
     rows = {"junction": [], "corner": []}
 
     def pair(g, dt):

@@ -22,7 +22,7 @@ import numpy as np
 @dataclass(frozen=True)
 class SegConfig:
     manifest: str = "train_5000"
-    glyphs: int = 2000
+    glyphs: int = 800
     ukai_share: float = 0.3
     seed: int = 1
     hidden: int = 64

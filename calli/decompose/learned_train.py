@@ -26,7 +26,8 @@ import numpy as np
 @dataclass(frozen=True)
 class OrderConfig:
     manifest: str = "train_5000"
-    glyphs: int = 1500  # characters taken from the manifest, in its order
+    segmenter: str = "learned+fit+rules"  # the strokes the order model re-orders
+    glyphs: int = 1200  # characters taken from the manifest, in its order
     ukai_share: float = 0.3  # of those, also drawn in UKai (when the outlines agree)
     seed: int = 0
     hidden: int = 64
@@ -77,6 +78,7 @@ def examples(cfg: OrderConfig, log=print) -> dict[str, np.ndarray]:
     from calli.bench import percharacter
     from calli.decompose import learned
     from calli.decompose.methods import make
+    from calli.decompose.spec import DecomposeSpec
     from calli.geometry import sample_stroke
     from calli.resources import data_dir
     from calli.sources import FONTS, ensure_font, hanzi_writer_dir
@@ -85,9 +87,9 @@ def examples(cfg: OrderConfig, log=print) -> dict[str, np.ndarray]:
     chars = chars[: cfg.glyphs]
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     rng = np.random.default_rng(cfg.seed)
-    run = make("skeleton+fit+hanzi")
+    run = make(DecomposeSpec.parse(cfg.segmenter).with_options(script="hanzi"))
     fonts = {k: ensure_font(k) for k in ("kaiti", "ukai")}
-    xs, ys, gid = [], [], []
+    xs, ys, gid, pij = [], [], [], []
     n_glyphs = n_exact = 0
     t0 = time.time()
     for k, ch in enumerate(chars):
@@ -106,13 +108,15 @@ def examples(cfg: OrderConfig, log=print) -> dict[str, np.ndarray]:
                 continue
             lines = [sample_stroke(st, 1.0)[:, :2] for st in pred.strokes]
             lines = [ln if len(ln) else np.zeros((1, 2)) for ln in lines]
-            ii, jj, x = learned.pair_features(learned.stroke_features(lines, grey.shape[0]))
+            size = grey.shape[0]
+            ii, jj, x = learned.pair_features(learned.stroke_features(lines, size), lines, size)
             gt_of = {p: g for g, p in pairs}
             keep = np.array([i in gt_of and j in gt_of for i, j in zip(ii, jj, strict=True)])
             if not keep.any():
                 continue
             lab = np.array([gt_of[i] < gt_of[j] for i, j in zip(ii[keep], jj[keep], strict=True)])
             xs.append(x[keep])
+            pij.append(np.column_stack([ii[keep], jj[keep]]))
             ys.append(lab.astype(np.float32))
             gid.append(np.full(int(keep.sum()), n_glyphs))
         if (k + 1) % 100 == 0:
@@ -121,6 +125,7 @@ def examples(cfg: OrderConfig, log=print) -> dict[str, np.ndarray]:
         "x": np.vstack(xs).astype(np.float32),
         "y": np.concatenate(ys),
         "glyph": np.concatenate(gid),
+        "pair": np.vstack(pij),
         "stats": np.array([n_glyphs, n_exact, time.time() - t0]),
     }
 
@@ -190,7 +195,7 @@ def train(cfg: OrderConfig, out_dir: Path, resume: bool = True, log=print) -> Pa
         arrays[f"w{k}"] = lin.weight.detach().numpy().astype(np.float64)
         arrays[f"b{k}"] = lin.bias.detach().numpy().astype(np.float64)
     # The antisymmetric score's accuracy on the held-out glyphs' pairs (what decoding uses).
-    anti = _pair_flip_accuracy(arrays, x[val].astype(np.float64), y[val])
+    anti = _antisymmetric_accuracy(arrays, x, y, glyph, data["pair"], val)
     weights = out_dir / "order-v1.safetensors"
     save_file(arrays, str(weights))
     card = {
@@ -218,12 +223,16 @@ def train(cfg: OrderConfig, out_dir: Path, resume: bool = True, log=print) -> Pa
     return weights
 
 
-def _pair_flip_accuracy(w: dict, x: np.ndarray, y: np.ndarray) -> float:
-    """Accuracy of f(a, b) − f(b, a) > 0 on pairs given as (a, b) features."""
-    from calli.decompose.learned import N_STROKE, _mlp
+def _antisymmetric_accuracy(w, x, y, glyph, pair, val) -> float:
+    """Accuracy of f(a, b) − f(b, a) > 0 over the held-out rows whose reverse row exists."""
+    from calli.decompose.learned import _mlp
 
-    n = N_STROKE
-    e = x[:, 2 * n :]
-    flip = np.hstack([x[:, n : 2 * n], x[:, :n], e[:, :2], -e[:, 2:]])
-    s = _mlp(x, w) - _mlp(flip, w)
-    return float(np.mean((s > 0) == (y > 0.5)))
+    rows = np.nonzero(val)[0]
+    where = {(int(glyph[k]), int(pair[k, 0]), int(pair[k, 1])): k for k in rows}
+    both = [(k, where.get((int(glyph[k]), int(pair[k, 1]), int(pair[k, 0])))) for k in rows]
+    both = [(k, r) for k, r in both if r is not None]
+    if not both:
+        return float("nan")
+    a, b = np.array(both).T
+    f = _mlp(x.astype(np.float64), w)
+    return float(np.mean(((f[a] - f[b]) > 0) == (y[a] > 0.5)))

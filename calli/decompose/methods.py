@@ -86,7 +86,7 @@ class SkeletonDecomposer(_Method):
 
     def __init__(self, spec: DecomposeSpec) -> None:
         super().__init__(spec)
-        if spec.order == "learned":
+        if spec.effective_order == "learned":
             from calli.decompose import learned
 
             learned.load(spec.weights)  # fail early on missing weights
@@ -115,11 +115,36 @@ class SkeletonDecomposer(_Method):
         prep = prepare(grey)
         script = detect(self.spec.script, prep.mask, char)
         out = self._finish(self._propose(prep, script), prep, source)
-        if self.spec.order == "learned" and script == "hanzi":
+        if self.spec.effective_order == "learned" and script == "hanzi":
             from calli.decompose.learned import reorder
 
             out = reorder(out, self.spec.weights)
         return out
+
+
+class LearnedDecomposer(SkeletonDecomposer):
+    """The skeleton's pieces with learned decisions (:mod:`calli.decompose.learned_seg`: which
+    branches continue at a junction, which corners start a stroke) and the learned order
+    (:mod:`calli.decompose.learned`); trained on hanzi, so other scripts get the pen reading."""
+
+    from calli.decompose.learned_seg import PRUNE_PX
+
+    recipe = FinishRecipe(prune_px=PRUNE_PX)
+
+    def __init__(self, spec: DecomposeSpec) -> None:
+        from calli.decompose import learned_seg
+
+        super().__init__(spec)
+        learned_seg.load()
+        order = self.weights_id  # the order model's, when the order is learned
+        self.weights_id = learned_seg.WEIGHTS_NAME + (f"+{order}" if order else "")
+
+    def _propose(self, prep: Prepared, script: str) -> list[Stroke]:
+        if script != "hanzi":
+            return super()._propose(prep, script)
+        from calli.decompose import learned_seg
+
+        return list(learned_seg.decompose(prep.mask))
 
 
 class ModelDecomposer(_Method):
@@ -205,6 +230,7 @@ class ReferenceDecomposer(_Method):
 
 _CLASSES: dict[str, type[_Method]] = {
     "skeleton": SkeletonDecomposer,
+    "learned": LearnedDecomposer,
     "model": ModelDecomposer,
     "reference": ReferenceDecomposer,
 }

@@ -11,6 +11,9 @@ The string form is ``METHOD[+fit][+ORDER][+SCRIPT][:WEIGHTS]``:
   the glyph, in the reference's count and order (falls back to ``skeleton+fit``);
 * ``skeleton+fit+learned`` — the skeleton's strokes re-ordered by the learned pairwise order
   (:mod:`calli.decompose.learned`, trained on hanzi-writer-data; ``:WEIGHTS`` names its file);
+* ``learned+fit`` — the skeleton's pieces joined and cut by learned decisions, in the learned
+  order (:mod:`calli.decompose.learned_seg`, trained on hanzi-writer-data); ``learned+fit+rules``
+  keeps the learned strokes in the rules' order;
 * ``skeleton+fit+latin`` — the skeleton read for one script (``hanzi``, ``latin``, ``other``;
   :mod:`calli.decompose.latin`); without one the script is ``auto``: the character's when it is
   known, else detected from the image.
@@ -28,7 +31,12 @@ from dataclasses import dataclass, replace
 from calli.errors import UsageError
 
 #: Methods and the order each draws its strokes in when no order is asked for.
-NATURAL_ORDER = {"skeleton": "rules", "model": "drawn", "reference": "reference"}
+NATURAL_ORDER = {
+    "skeleton": "rules",
+    "learned": "learned",
+    "model": "drawn",
+    "reference": "reference",
+}
 #: Methods that take weights.
 WEIGHTED = {"model"}
 #: Methods whose strokes the learned order (:mod:`calli.decompose.learned`) may re-order.
@@ -73,7 +81,7 @@ class DecomposeSpec:
             object.__setattr__(self, "order", None)  # canonical: the natural order is implied
         elif self.order == "learned" and self.method not in LEARNED_ORDER:
             raise UsageError("the learned order re-orders skeleton strokes: skeleton+fit+learned")
-        elif self.order not in (None, "learned") and natural != "drawn":
+        elif self.order not in (None, "learned") and natural not in ("drawn", "learned"):
             raise UsageError(
                 f"{self.method} strokes come in their own order; --order {self.order} needs "
                 "-m model"

@@ -1,0 +1,48 @@
+"""Validate decomposers on training-manifest characters that no model was trained on.
+
+The models train on the first 800 (segmentation) and 1,200 (order) characters of
+train_5000; this takes characters [START, START + N) of the same manifest (never a benchmark
+character), drawn in AR PL KaitiM GB without augmentation, and prints count-exact, glyph-exact
+and the error census per spec. Thresholds of the learned method are chosen here, never on a
+benchmark set.
+
+    python scripts/learned_val.py [--start 4000] [--n 150] SPEC...
+"""
+
+import argparse
+
+import numpy as np
+
+from calli.bench import build as kb
+from calli.bench import percharacter
+from calli.decompose.methods import make
+from calli.resources import data_dir
+from calli.sources import ensure_font, hanzi_writer_dir
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--start", type=int, default=4000)
+    ap.add_argument("--n", type=int, default=150)
+    ap.add_argument("specs", nargs="+")
+    a = ap.parse_args()
+    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
+    chars = chars[a.start : a.start + a.n]
+    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
+    font = ensure_font("kaiti")
+    imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}
+    print(f"{'spec':28s} count-exact glyph-exact merged split missed extra swaps")
+    for spec in a.specs:
+        run = make(spec)
+        rows = []
+        for ch in chars:
+            meds = [kb.to_px(m) for m in hw[ch]["medians"]]
+            rows.append(percharacter.evaluate(run(imgs[ch], char=ch), meds, (256, 256)))
+        ce = 100 * np.mean([r["count_exact"] for r in rows])
+        ge = 100 * np.mean([r["glyph_exact"] for r in rows])
+        census = [sum(r[k] for r in rows) for k in ("merged", "split", "missed", "extra", "swaps")]
+        print(f"{spec:28s} {ce:10.1f}% {ge:10.1f}% " + " ".join(f"{c:6d}" for c in census))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""Learned segmentation: labels from the ground truth, features, and decoding hooks."""
+
+import numpy as np
+
+from calli.decompose import learned_seg
+from calli.decompose.skeleton import decompose_skeleton
+
+
+def _cross_mask():
+    m = np.zeros((256, 256), bool)
+    m[120:134, 30:226] = True  # 横
+    m[30:226, 121:135] = True  # 竖
+    return m
+
+
+def test_recorder_labels_a_crossing():
+    medians = [np.array([[30.0, 127], [225, 127]]), np.array([[128.0, 30], [128, 225]])]
+    pair, split, rows = learned_seg.recorders(medians, 2.0)
+    out = decompose_skeleton(_cross_mask(), pair=pair, split=split)
+    assert len(out) == 2  # the hooks record, the rules decide
+    labels = [(round(x[0] * 180), y) for x, y in rows["junction"]]
+    assert len(labels) == 6  # 4 branches at one junction: 6 pairs
+    straight = [y for turn, y in labels if turn < 30]
+    bent = [y for turn, y in labels if turn > 60]
+    assert straight == [1.0, 1.0] and set(bent) == {0.0}
+    assert all(len(x) == learned_seg.N_JUNCTION for x, _ in rows["junction"])
+
+
+def test_corner_rows_label_a_turn_between_two_strokes():
+    m = np.zeros((256, 256), bool)
+    m[40:54, 40:200] = True  # a 横 …
+    m[40:220, 186:200] = True  # … and a 竖 from its right end: two GT strokes
+    medians = [np.array([[40.0, 47], [190, 47]]), np.array([[193.0, 47], [193, 219]])]
+    pair, split, rows = learned_seg.recorders(medians, 2.0)
+    decompose_skeleton(m, pair=pair, split=split)
+    assert rows["corner"], "the corner was seen"
+    assert all(len(x) == learned_seg.N_CORNER for x, _ in rows["corner"])
+    assert max(y for _, y in rows["corner"]) == 1.0
