@@ -291,11 +291,11 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
 
     ``medians_work``: GT medians in the skeleton's pixel-index frame of the working canvas.
     """
+    from scipy.spatial import cKDTree
+
     from calli.decompose.skeleton import split_by_grammar
     from calli.decompose.skeleton_graph import pair_branches
     from calli.geometry import resample_polyline
-
-    from scipy.spatial import cKDTree
 
     dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
     rows = {"junction": [], "corner": []}
