@@ -26,7 +26,7 @@ def main(n: int = 400, t: float = 4.0) -> None:
     chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()[:n]
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
-    run = make("skeleton+fit+hanzi")
+    run = make("learned+fit+rules+hanzi")  # the strokes the order model was trained on
     w = learned.load()
     rows = []
     for ch in chars:

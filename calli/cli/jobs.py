@@ -90,7 +90,7 @@ def train_order(
 ) -> None:
     """Train the learned stroke order (skeleton+fit+learned) on hanzi-writer-data medians."""
     with handled():
-        from calli.decompose.learned_train import OrderConfig, train
+        from calli.bench.train_order import OrderConfig, train
 
         cfg = OrderConfig(glyphs=glyphs, epochs=epochs, seed=seed)
         path = train(cfg, out, resume=resume, log=log)
@@ -109,7 +109,7 @@ def train_seg(
 ) -> None:
     """Train the learned segmentation (junction pairs, corner cuts) on hanzi-writer-data."""
     with handled():
-        from calli.decompose.learned_seg_train import SegConfig, train
+        from calli.bench.train_seg import SegConfig, train
 
         cfg = SegConfig(glyphs=glyphs, epochs=epochs, seed=seed)
         path = train(cfg, out, resume=resume, log=log)

@@ -150,7 +150,9 @@ def decompose(
             raise UsageError("--char names the character of an image; --font knows its own")
         known = char is not None or font is not None  # the character of each glyph is known
         if method is None:
-            method = "reference" if known and reference else "skeleton"
+            from calli.decompose.spec import DEFAULT_METHOD
+
+            method = "reference" if known and reference else DEFAULT_METHOD
         # A bare method name is fitted unless --no-fit; a spec string says it all itself.
         bare = "+" not in method
         spec = spec_of(method, weights, fit if fit is not None else (True if bare else None), order)

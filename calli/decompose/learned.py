@@ -3,7 +3,7 @@
 The skeleton method (:mod:`calli.decompose.skeleton`) proposes strokes and orders them by the
 hanzi rules (:mod:`calli.decompose.order`). This module re-orders the *finished* strokes with a
 small model trained on labelled stroke data (hanzi-writer-data medians of the ``train_5000``
-characters, :mod:`calli.decompose.learned_train`): for each pair of strokes an MLP over
+characters, :mod:`calli.bench.train_order`): for each pair of strokes an MLP over
 hand-built features (:func:`pair_features`) gives a score, made antisymmetric
 (``s(a, b) = f(a, b) − f(b, a)``), that a comes before b. Decoding starts from the rules' order
 and improves it by local search (adjacent swaps and single moves) on the summed pairwise

@@ -196,9 +196,10 @@ class ReferenceDecomposer(_Method):
 
     def __init__(self, spec: DecomposeSpec) -> None:
         super().__init__(spec)
-        self.instead = SkeletonDecomposer(
-            DecomposeSpec("skeleton", fit=spec.fit, script=spec.script)
-        )
+        from calli.decompose.spec import DEFAULT_METHOD
+
+        fallback = DecomposeSpec(DEFAULT_METHOD, fit=spec.fit, script=spec.script)
+        self.instead = _CLASSES[fallback.method](fallback)
 
     def __call__(
         self, grey: np.ndarray, *, source: str | None = None, char: str | None = None

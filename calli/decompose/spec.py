@@ -44,7 +44,10 @@ LEARNED_ORDER = {"skeleton"}
 ORDERS = ("drawn", "rules", "learned")
 #: Scripts a decomposer can be told the glyph is in; "auto" detects it (the default).
 SCRIPTS = ("auto", "hanzi", "latin", "other")
-DEFAULT = "skeleton+fit"
+#: The method a user gets without -m (and the reference method's fallback): the one switch
+#: between the rules ("skeleton") and the learned decisions ("learned").
+DEFAULT_METHOD = "skeleton"
+DEFAULT = f"{DEFAULT_METHOD}+fit"
 FORMS = (
     "METHOD[+fit][+rules|+drawn][+hanzi|+latin|+other][:WEIGHTS], e.g. skeleton+fit, "
     "model+fit+rules, skeleton+fit+latin"

@@ -1,6 +1,6 @@
 """Training the learned segmentation (:mod:`calli.decompose.learned_seg`).
 
-The same training glyphs as the learned order (:mod:`calli.decompose.learned_train`): the
+The same training glyphs as the learned order (:mod:`calli.bench.train_order`): the
 ``train_5000`` characters in AR PL KaitiM GB (and AR PL UKai where the outlines agree), each
 render augmented once. The skeleton runs with recording hooks that keep, for every junction
 branch pair and every corner, its features and its label from the GT medians; two MLPs (one per
@@ -36,7 +36,7 @@ class SegConfig:
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     from calli.bench import build as kb
     from calli.decompose import learned_seg
-    from calli.decompose.learned_train import _augment
+    from calli.bench.train_order import _augment
     from calli.decompose.preprocess import prepare
     from calli.decompose.skeleton import decompose_skeleton
     from calli.resources import data_dir
@@ -154,7 +154,7 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
             "characters": cfg.glyphs,
             "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces",
             "fonts": ["AR PL KaitiM GB", "AR PL UKai CN (where outline IoU >= 0.97)"],
-            "augmentation": "as calli.decompose.learned_train._augment",
+            "augmentation": "as calli.bench.train_order._augment",
             "glyphs_rendered": int(data["stats"][0]),
         },
         "steps": {"epochs": cfg.epochs, "batch": cfg.batch, "optimizer": "AdamW"},
