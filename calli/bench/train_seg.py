@@ -35,8 +35,8 @@ class SegConfig:
 
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     from calli.bench import build as kb
-    from calli.decompose import learned_seg
     from calli.bench.train_order import _augment
+    from calli.decompose import learned_seg
     from calli.decompose.preprocess import prepare
     from calli.decompose.skeleton import decompose_skeleton
     from calli.resources import data_dir
