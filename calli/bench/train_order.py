@@ -131,7 +131,7 @@ def examples(cfg: OrderConfig, log=print) -> dict[str, np.ndarray]:
 
 
 def train(cfg: OrderConfig, out_dir: Path, resume: bool = True, log=print) -> Path:
-    """Build (or reuse) the examples, train, write ``out_dir/order-v1.{safetensors,json}``."""
+    """Build (or reuse) the examples, train, write ``out_dir/<WEIGHTS_NAME>.{safetensors,json}``."""
     import torch
     from safetensors.numpy import load_file, save_file
 
@@ -196,7 +196,9 @@ def train(cfg: OrderConfig, out_dir: Path, resume: bool = True, log=print) -> Pa
         arrays[f"b{k}"] = lin.bias.detach().numpy().astype(np.float64)
     # The antisymmetric score's accuracy on the held-out glyphs' pairs (what decoding uses).
     anti = _antisymmetric_accuracy(arrays, x, y, glyph, data["pair"], val)
-    weights = out_dir / "order-v1.safetensors"
+    from calli.decompose.learned import WEIGHTS_NAME
+
+    weights = out_dir / f"{WEIGHTS_NAME}.safetensors"
     save_file(arrays, str(weights))
     card = {
         "format": "calli.order-model",

@@ -10,7 +10,7 @@ and improves it by local search (adjacent swaps and single moves) on the summed 
 log-probabilities, a Kemeny-style objective; so where the model has no opinion the rules stand.
 
 Torch is only for training; inference is a few matrix products here, the weights read from a
-safetensors file with its JSON card beside it (``weights/order-v1.*``).
+safetensors file with its JSON card beside it (``weights/order-v2.*``).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 
 from calli.errors import InputError
 
-WEIGHTS_NAME = "order-v1"
+WEIGHTS_NAME = "order-v2"
 N_STROKE = 16
 N_PAIR = 2 * N_STROKE + 12
 
