@@ -6,7 +6,8 @@ Every glyph is decomposed by every method in turn (so a busy machine slows them 
 (each method runs once before the clock starts), through the same entry point as the CLI
 (:func:`calli.pipeline.decomposer`), with the image already decoded. ``skeleton+fit`` is the
 default method, ``skeleton`` is it with ``--no-fit``; ``model`` and ``model --no-fit`` need
-torch; ``reference+fit`` is given each glyph's character. ``--profile`` adds a cProfile of the default method: where the time goes.
+torch; ``reference+fit`` is given each glyph's character. ``--profile`` adds a cProfile of the
+default method: where the time goes.
 """
 
 from __future__ import annotations

@@ -84,10 +84,67 @@ class SkeletonDecomposer(_Method):
     """The classical method (:mod:`calli.decompose.skeleton`): strokes already on the axis,
     already in the writing rules' order, so the finish only guarantees the ink and fits."""
 
+    def __init__(self, spec: DecomposeSpec) -> None:
+        super().__init__(spec)
+        if spec.effective_order == "learned":
+            from calli.decompose import learned
+
+            learned.load(spec.weights)  # fail early on missing weights
+            self.weights_id = learned.WEIGHTS_NAME if spec.weights is None else spec.weights
+
     def propose(self, prep: Prepared, char: str | None = None) -> list[Stroke]:
+        from calli.decompose.latin import detect
+
+        return self._propose(prep, detect(self.spec.script, prep.mask, char))
+
+    def _propose(self, prep: Prepared, script: str) -> list[Stroke]:
+        from calli.decompose.latin import decompose_pen
         from calli.decompose.skeleton import decompose_skeleton
 
-        return list(decompose_skeleton(prep.mask))
+        if script == "hanzi":
+            return list(decompose_skeleton(prep.mask))
+        return list(decompose_pen(prep.mask, script))
+
+    def __call__(
+        self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
+    ) -> Strokes:
+        """With ``+learned``, hanzi strokes are re-ordered by :mod:`calli.decompose.learned`
+        (trained on hanzi only: other scripts keep the pen order)."""
+        from calli.decompose.latin import detect
+
+        prep = prepare(grey)
+        script = detect(self.spec.script, prep.mask, char)
+        out = self._finish(self._propose(prep, script), prep, source)
+        if self.spec.effective_order == "learned" and script == "hanzi":
+            from calli.decompose.learned import reorder
+
+            out = reorder(out, self.spec.weights)
+        return out
+
+
+class LearnedDecomposer(SkeletonDecomposer):
+    """The skeleton's pieces with learned decisions (:mod:`calli.decompose.learned_seg`: which
+    branches continue at a junction, which corners start a stroke) and the learned order
+    (:mod:`calli.decompose.learned`); trained on hanzi, so other scripts get the pen reading."""
+
+    from calli.decompose.learned_seg import PRUNE_PX
+
+    recipe = FinishRecipe(prune_px=PRUNE_PX)
+
+    def __init__(self, spec: DecomposeSpec) -> None:
+        from calli.decompose import learned_seg
+
+        super().__init__(spec)
+        learned_seg.load()
+        order = self.weights_id  # the order model's, when the order is learned
+        self.weights_id = learned_seg.WEIGHTS_NAME + (f"+{order}" if order else "")
+
+    def _propose(self, prep: Prepared, script: str) -> list[Stroke]:
+        if script != "hanzi":
+            return super()._propose(prep, script)
+        from calli.decompose import learned_seg
+
+        return list(learned_seg.decompose(prep.mask))
 
 
 class ModelDecomposer(_Method):
@@ -139,7 +196,10 @@ class ReferenceDecomposer(_Method):
 
     def __init__(self, spec: DecomposeSpec) -> None:
         super().__init__(spec)
-        self.instead = SkeletonDecomposer(DecomposeSpec("skeleton", fit=spec.fit))
+        from calli.decompose.spec import DEFAULT_METHOD
+
+        fallback = DecomposeSpec(DEFAULT_METHOD, fit=spec.fit, script=spec.script)
+        self.instead = _CLASSES[fallback.method](fallback)
 
     def __call__(
         self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
@@ -164,13 +224,14 @@ class ReferenceDecomposer(_Method):
             info["fallback"] = f"low confidence: {why}"
         else:
             info["fallback"] = "no reference"
-        out = self.instead(grey, source=source)
+        out = self.instead(grey, source=source, char=char)
         prov = replace(out.provenance, fallback=f"reference: {info['fallback']}")
         return replace(out, provenance=prov, extra={**out.extra, "reference": info})
 
 
 _CLASSES: dict[str, type[_Method]] = {
     "skeleton": SkeletonDecomposer,
+    "learned": LearnedDecomposer,
     "model": ModelDecomposer,
     "reference": ReferenceDecomposer,
 }
