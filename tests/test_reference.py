@@ -12,6 +12,7 @@ from calli import refdata
 from calli.bench import percharacter as pc
 from calli.bench.groundtruth import load_set
 from calli.decompose.methods import make
+from calli.decompose.spec import DEFAULT
 
 
 def decompose(grey, char, *, source=None, fit=True):
@@ -106,17 +107,17 @@ def test_unknown_character_falls_back_silently(recwarn):
     grey = np.ones((64, 64), np.float32)
     grey[10:54, 28:36] = 0.0
     s = decompose(grey, "a")
-    assert s.provenance.method == "skeleton+fit"
+    assert s.provenance.method == DEFAULT
     assert s.extra["reference"]["fallback"] == "no reference"
     s = decompose(grey, None, fit=False)
-    assert s.provenance.method == "skeleton"
+    assert s.provenance.method == "skeleton+learned"  # the default order, unfitted
     assert len(recwarn) == 0
 
 
 def test_the_wrong_character_falls_back_with_its_reason():
     g = next(x for x in load_set("kaiti200") if x.n_strokes == 1)  # a one-stroke glyph
     s = decompose(g.image, "龍")
-    assert s.provenance.method == "skeleton+fit"
+    assert s.provenance.method == DEFAULT
     why = s.extra["reference"]["fallback"]
     assert why.startswith("low confidence"), why
     assert len(s.strokes) < 5

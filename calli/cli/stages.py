@@ -49,9 +49,10 @@ def decompose(
         typer.Option(
             "--method",
             "-m",
-            help="skeleton (classical), model (learned) or reference (known characters), or a"
-            " whole spec such as model+fit+rules or model:WEIGHTS  \\[default: reference for"
-            " a known character (--char, --font), else skeleton]",
+            help="skeleton (the rules), learned (segmentation learned from stroke data), model"
+            " (the paper's unsupervised CNN-LSTM) or reference (known characters), or a whole"
+            " spec such as skeleton+fit+rules or model:WEIGHTS  \\[default: reference for a"
+            " known character (--char, --font), else skeleton in the learned order]",
             show_default=False,
         ),
     ] = None,
@@ -71,8 +72,9 @@ def decompose(
         str | None,
         typer.Option(
             "--order",
-            help="Model only: drawn (the model's own order) or rules (writing rules)"
-            "  \\[default: drawn]",
+            help="rules (the writing rules), learned (the learned pairwise order; skeleton"
+            " strokes) or drawn (the model's own)  \\[default: learned for the default"
+            " method, else the method's own]",
         ),
     ] = None,
     char: Annotated[
@@ -150,9 +152,11 @@ def decompose(
             raise UsageError("--char names the character of an image; --font knows its own")
         known = char is not None or font is not None  # the character of each glyph is known
         if method is None:
-            from calli.decompose.spec import DEFAULT_METHOD
+            from calli.decompose.spec import DEFAULT_METHOD, DEFAULT_ORDER
 
             method = "reference" if known and reference else DEFAULT_METHOD
+            if method == DEFAULT_METHOD and order is None:
+                order = DEFAULT_ORDER
         # A bare method name is fitted unless --no-fit; a spec string says it all itself.
         bare = "+" not in method
         spec = spec_of(method, weights, fit if fit is not None else (True if bare else None), order)

@@ -196,9 +196,11 @@ class ReferenceDecomposer(_Method):
 
     def __init__(self, spec: DecomposeSpec) -> None:
         super().__init__(spec)
-        from calli.decompose.spec import DEFAULT_METHOD
+        from calli.decompose.spec import DEFAULT_METHOD, DEFAULT_ORDER
 
-        fallback = DecomposeSpec(DEFAULT_METHOD, fit=spec.fit, script=spec.script)
+        fallback = DecomposeSpec(
+            DEFAULT_METHOD, fit=spec.fit, order=DEFAULT_ORDER, script=spec.script
+        )
         self.instead = _CLASSES[fallback.method](fallback)
 
     def __call__(

@@ -3,13 +3,13 @@
 The string form is ``METHOD[+fit][+ORDER][+SCRIPT][:WEIGHTS]``:
 
 * ``skeleton`` — the classical method, strokes as the skeleton proposes them;
-* ``skeleton+fit`` — the same, its geometry fitted to the glyph (the default);
+* ``skeleton+fit`` — the same, its geometry fitted to the glyph, in the writing rules' order;
 * ``model+fit`` — the paper's CNN-LSTM, in the order it drew the strokes;
 * ``model+fit+rules`` — the same strokes, put in the writing rules' order;
 * ``model+fit:path/to/weights.safetensors`` — another model's weights;
 * ``reference+fit`` — a known character's reference strokes (hanzi-writer-data) registered onto
   the glyph, in the reference's count and order (falls back to ``skeleton+fit``);
-* ``skeleton+fit+learned`` — the skeleton's strokes re-ordered by the learned pairwise order
+* ``skeleton+fit+learned`` (the default) — the skeleton's strokes re-ordered by the learned pairwise order
   (:mod:`calli.decompose.learned`, trained on hanzi-writer-data; ``:WEIGHTS`` names its file);
 * ``learned+fit`` — the skeleton's pieces joined and cut by learned decisions, in the learned
   order (:mod:`calli.decompose.learned_seg`, trained on hanzi-writer-data); ``learned+fit+rules``
@@ -44,10 +44,12 @@ LEARNED_ORDER = {"skeleton"}
 ORDERS = ("drawn", "rules", "learned")
 #: Scripts a decomposer can be told the glyph is in; "auto" detects it (the default).
 SCRIPTS = ("auto", "hanzi", "latin", "other")
-#: The method a user gets without -m (and the reference method's fallback): the one switch
-#: between the rules ("skeleton") and the learned decisions ("learned").
+#: What a user gets without -m (and the reference method's fallback): the skeleton's strokes,
+#: fitted, in the learned order. It won on glyph-exact with the rules' geometry unchanged (CD,
+#: IoU); ``learned+fit`` gets more glyphs exactly right but draws a hair worse (docs/learned.md).
 DEFAULT_METHOD = "skeleton"
-DEFAULT = f"{DEFAULT_METHOD}+fit"
+DEFAULT_ORDER = "learned"
+DEFAULT = f"{DEFAULT_METHOD}+fit+{DEFAULT_ORDER}"
 FORMS = (
     "METHOD[+fit][+rules|+drawn][+hanzi|+latin|+other][:WEIGHTS], e.g. skeleton+fit, "
     "model+fit+rules, skeleton+fit+latin"
