@@ -15,7 +15,9 @@ Conventions (also in formats/calli.trajectory.v1.schema.json):
 - fude pen: an ellipse with semi-minor axis r and semi-major axis 1.2·r along theta; the wrist
   sets theta;
 - flat marker: a fixed rectangle, long side along theta; the wrist sets theta; r is half the
-  short side and never changes.
+  short side and never changes. Written unrefined, the nib is turned at every point so that its
+  trace across the motion is as wide as the coarse stroke (Marker.nib_angle): the one choice a
+  flat nib has, made as a writer makes it.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ class Brush:
 
     name = "brush"
     controls_theta = False
+    has_size = True  # the policy may press harder or lighter than the coarse width asks
+    residual_turn_deg = 0.0  # the tip trails by itself
 
     def tip_length_px(self, r_px: float, canvas_w: float) -> float:
         return self.tip_a * canvas_w + self.tip_b * r_px
@@ -82,7 +86,9 @@ class Brush:
     def initial_theta(self, motion_deg: float) -> float:
         return float(wrap_deg(motion_deg + 180.0))
 
-    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
+    def unrefined_theta(
+        self, theta_deg: float, motion_deg: float, width_px: float = 0.0, canvas_w: float = 256
+    ) -> float:
         return self.next_theta(theta_deg, motion_deg)
 
     def cap_px(self, canvas_w: float) -> float:
@@ -112,6 +118,8 @@ class Fude:
 
     name = "fude"
     controls_theta = True
+    has_size = True
+    residual_turn_deg = 30.0  # the most the policy turns theta away from the unrefined pose
 
     def polygon(
         self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
@@ -138,7 +146,9 @@ class Fude:
     def initial_theta(self, motion_deg: float) -> float:
         return float(wrap_deg(motion_deg))
 
-    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
+    def unrefined_theta(
+        self, theta_deg: float, motion_deg: float, width_px: float = 0.0, canvas_w: float = 256
+    ) -> float:
         return motion_deg  # an unrefined fude pen is held along the stroke
 
     def cap_px(self, canvas_w: float) -> float:
@@ -168,6 +178,8 @@ class Marker:
 
     name = "marker"
     controls_theta = True
+    has_size = False  # rigid: its width comes from its angle alone
+    residual_turn_deg = 45.0
 
     def polygon(
         self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
@@ -196,8 +208,27 @@ class Marker:
     def initial_theta(self, motion_deg: float) -> float:
         return self.start_theta_deg
 
-    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
-        return theta_deg  # the nib keeps its angle unless the wrist turns it
+    def nib_angle(self, width_px: float, canvas_w: float) -> float:
+        """The angle φ (degrees, 0..φ_max) between nib and motion whose trace is ``width_px``
+        wide: L·sin φ + t·cos φ = w, clipped to the narrowest (φ = 0: the thickness t) and the
+        widest trace (φ_max = atan(L / t): sqrt(L² + t²)) the nib can draw."""
+        big, small = self.length * canvas_w, self.thickness * canvas_w
+        reach = math.hypot(big, small)
+        alpha = math.atan2(small, big)
+        phi = math.asin(min(max(width_px, 0.0) / reach, 1.0)) - alpha
+        return math.degrees(min(max(phi, 0.0), math.pi / 2 - alpha))
+
+    def unrefined_theta(
+        self, theta_deg: float, motion_deg: float, width_px: float = 0.0, canvas_w: float = 256
+    ) -> float:
+        """The nib turned so that its trace across the motion is as wide as the stroke asks;
+        of the two such angles (motion ± φ, the nib being the same every 180°), the one
+        nearer the present angle, so that the wrist turns as little as it can."""
+        phi = self.nib_angle(width_px, canvas_w)
+        options = (motion_deg + phi, motion_deg - phi)
+        return float(
+            wrap_deg(min(options, key=lambda a: abs(wrap_deg(2.0 * (a - theta_deg))) / 2.0))
+        )
 
     def cap_px(self, canvas_w: float) -> float:
         return self.length * canvas_w / 2  # the farthest contour it fills: half its length
@@ -222,7 +253,9 @@ class Utensil(Protocol):
     """
 
     name: str
-    controls_theta: bool  # the wrist sets theta (the policy's third action turns it)
+    controls_theta: bool  # the wrist sets theta (the policy's action turns it)
+    has_size: bool  # the size follows pressure (the policy's action changes it)
+    residual_turn_deg: float  # the most the policy turns theta from the unrefined pose
 
     def polygon(
         self, x: float, y: float, r_px: float, theta_deg: float, canvas_w: float
@@ -231,8 +264,11 @@ class Utensil(Protocol):
     def r_for_width(self, width_px: float, canvas_w: float) -> float: ...
     def next_theta(self, theta_deg: float, motion_deg: float, action_deg: float = 0.0) -> float: ...
     def initial_theta(self, motion_deg: float) -> float: ...
-    def unrefined_theta(self, theta_deg: float, motion_deg: float) -> float:
-        """Theta at the next point when the coarse stroke is written with no correction."""
+    def unrefined_theta(
+        self, theta_deg: float, motion_deg: float, width_px: float = 0.0, canvas_w: float = 256
+    ) -> float:
+        """Theta at a point when the coarse stroke is written with no correction (``width_px``
+        the width the stroke asks there)."""
         ...
 
     def cap_px(self, canvas_w: float) -> float:
@@ -291,7 +327,6 @@ def poses_along(tool: Utensil, xyw: np.ndarray, canvas_w: float) -> np.ndarray:
     out = np.zeros((len(xyw), 4))
     theta = tool.initial_theta(ang[0]) if len(ang) else 0.0
     for i, (x, y, w) in enumerate(xyw):
-        if i > 0:
-            theta = tool.unrefined_theta(theta, ang[i])
+        theta = tool.unrefined_theta(theta, ang[i], w, canvas_w)
         out[i] = (x, y, tool.r_for_width(w, canvas_w), theta)
     return out

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from calli.refine.env import ENV_ID, OBS_DIM, CalliEnv, synthetic_glyphs
+from calli.refine.glyphs import bilinear
 
 TOOLS = ("brush", "fude", "marker")
 
@@ -26,8 +27,9 @@ def test_registered_and_makeable():
     env = gym.make(ENV_ID, tool="fude", n_synthetic=2)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (OBS_DIM,)
-    assert env.action_space.shape == (3,)
-    assert gym.make(ENV_ID, tool="brush", n_synthetic=2).action_space.shape == (2,)
+    assert env.action_space.shape == (4,)  # along, across, size, angle
+    assert gym.make(ENV_ID, tool="brush", n_synthetic=2).action_space.shape == (3,)
+    assert gym.make(ENV_ID, tool="marker", n_synthetic=2).action_space.shape == (3,)
 
 
 def test_env_module_does_not_import_tianshou():
@@ -79,7 +81,7 @@ def test_dense_iou_sums_to_the_terminal_reward(glyphs):
         rng = np.random.default_rng(0)
         total, done, info = 0.0, False, {}
         while not done:
-            _, r, done, _, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+            _, r, done, _, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
             total += r
         returns.append(total)
         assert 0.0 <= info["iou"] <= 1.0
@@ -90,10 +92,10 @@ def test_r_is_capped_contour_distance(glyphs):
     env = CalliEnv("brush", glyphs)
     env.reset(seed=0)
     for _ in range(3):
-        env.step(np.zeros(2, np.float32))
-    x, y, r, _ = env.poses[2]
-    assert 0.5 <= r <= env.tool.r_max * 256 + 1e-9
-    assert r <= env.g.dist[round(y), round(x)] + 1.5
+        env.step(np.ones(3, np.float32))
+    assert 0.0 <= env.r <= env.tool.r_max * 256 + 1e-9  # the state's r
+    x, y, _, _ = env.poses[2]
+    assert env.r == pytest.approx(min(bilinear(env.g.dist, x, y), env.tool.r_max * 256))
 
 
 @pytest.mark.parametrize("tool", TOOLS)
@@ -160,3 +162,54 @@ def test_glyph_scope_scores_the_whole_glyph_in_the_window(glyphs):
 def test_unknown_scope_is_refused(glyphs):
     with pytest.raises(ValueError, match="scope"):
         CalliEnv("brush", glyphs, scope="page")
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_zero_action_writes_the_unrefined_trajectory(tool, glyphs):
+    """The action is a residual from the unrefined pose, θ included: with no action every
+    stroke's poses are exactly those calli.refine.infer.unrefined writes."""
+    from calli.refine.infer import unrefined
+
+    env = CalliEnv(tool, glyphs)
+    for gi, s in enumerate(glyphs):
+        base = unrefined(s, tool).strokes
+        assert len(base) == len(env.glyphs[gi].points)
+        for k in range(len(base)):
+            env.reset(options={"glyph": gi, "stroke": k})
+            done = False
+            while not done:
+                _, _, done, _, _ = env.step(np.zeros(env.action_space.shape, np.float32))
+            np.testing.assert_array_equal(env.poses, base[k])
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_each_action_moves_its_own_part_of_the_pose(tool, glyphs):
+    env = CalliEnv(tool, glyphs)
+    env.reset(options={"glyph": 0, "stroke": 0})
+    zero = np.zeros(env.action_space.shape)
+    base = env.place(zero)
+    for dim in range(env.action_space.shape[0]):
+        a = zero.copy()
+        a[dim] = 1.0
+        moved = env.place(a)[:4] != base[:4]
+        assert moved.any(), (tool, dim)
+        if dim < 2:
+            assert moved[:2].any() and not moved[2:].any()
+        else:
+            assert not moved[:2].any()
+
+
+def test_marker_nib_matches_the_stroke_width():
+    from calli.utensils import Marker
+
+    m = Marker()
+    w = 256
+    thin, wide = m.thickness * w, np.hypot(m.length * w, m.thickness * w)
+    assert m.nib_angle(thin / 2, w) == 0.0
+    assert m.nib_angle(wide * 2, w) == pytest.approx(np.degrees(np.arctan2(m.length, m.thickness)))
+    for width in (8.0, 12.0, 18.0):
+        phi = np.radians(m.nib_angle(width, w))
+        trace = m.length * w * np.sin(phi) + m.thickness * w * np.cos(phi)
+        assert trace == pytest.approx(width)
+    # of the two angles with that trace, the one nearer the present angle
+    assert m.unrefined_theta(30.0, 0.0, 12.0, w) > 0 > m.unrefined_theta(-30.0, 0.0, 12.0, w)

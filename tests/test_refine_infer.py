@@ -41,7 +41,7 @@ def test_shipped_policy_loads(tool):
     assert default_weights(tool).is_file()
     p = load_policy(tool)
     assert p.tool == tool and p.card["tool"] == tool
-    a = p.act(np.zeros(9, np.float32))
+    a = p.act(np.zeros(p.card["obs_dim"], np.float32))
     assert a.shape == (p.card["act_dim"],) and np.all(np.abs(a) <= 1)
 
 

@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("tianshou")
 
 from calli.formats import Canvas, Provenance, Segment, Stroke, Strokes, encode_glyph
+from calli.refine.env import OBS_DIM
 from calli.refine.sac import SACSettings, evaluate, make_env, prepare_glyphs, train_policy
 from calli.render import ink
 
@@ -83,8 +84,8 @@ def test_resume_continues_from_checkpoint(tmp_path):
 def test_zero_action_baseline_is_worse_on_shifted_glyph():
     s = tiny_settings()
     env = make_env("brush", prepare_glyphs([shifted_glyph()], s), s)
-    zero = evaluate(lambda o: np.zeros(2, np.float32), env, [(0, 0)])
-    left = evaluate(lambda o: np.array([0.0, 5.0 / (0.06 * 128)], np.float32), env, [(0, 0)])
+    zero = evaluate(lambda o: np.zeros(3, np.float32), env, [(0, 0)])
+    left = evaluate(lambda o: np.array([0.0, 5.0 / (0.06 * 128), 0.0], np.float32), env, [(0, 0)])
     assert left["iou"] > zero["iou"] + 0.05
 
 
@@ -96,6 +97,6 @@ def test_actor_delay_keeps_the_initial_policy(tmp_path):
     policy = load_policy("brush", train_policy("brush", [shifted_glyph()], s, 1, tmp_path))
     card = policy.card
     assert card["grad_steps"] > 0
-    obs = np.random.default_rng(0).uniform(-1, 1, (16, 9)).astype(np.float32)
+    obs = np.random.default_rng(0).uniform(-1, 1, (16, OBS_DIM)).astype(np.float32)
     assert np.abs(policy.act(obs)).max() == 0.0
     assert card["scores"][-1]["iou"] == pytest.approx(card["scores"][0]["zero_action"]["iou"])

@@ -90,7 +90,7 @@ def train_refine(
     manifest: Annotated[str, typer.Option("--manifest", help="Training manifest.")] = "train_1000",
     coarse: Annotated[
         str, typer.Option("--coarse", help="Decompose spec that gives the coarse strokes.")
-    ] = "skeleton",
+    ] = "skeleton+fit",
     glyphs: Annotated[int | None, typer.Option("--glyphs", min=1, help="Use the first N.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     minutes: Annotated[float | None, typer.Option("--minutes", min=0.05)] = None,

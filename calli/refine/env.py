@@ -19,7 +19,8 @@ strokes generalises to any glyph. What the IoU measures is the ``scope``:
   pixels that a neighbour inks anyway counts there, so a fude policy that raised held-out
   territory IoU from 0.884 to 0.892 lowered the glyph IoU from 0.905 to 0.897.
 
-State (9 floats, all in [-1, 1]), the paper's (h, r, l, θ, ρ, δx, δy, vx, vy):
+State (14 floats, all in [-1, 1]): the paper's (h, r, l, θ, ρ, δx, δy, vx, vy), then what
+the residual action and the tool need:
     h      progress along the stroke of the point about to be written, i / (N - 1);
     r      contour distance at the last placed position (the authors' r), capped by the tool
            and divided by that cap (brush/fude: the pressed size; marker: half its long side);
@@ -31,11 +32,20 @@ State (9 floats, all in [-1, 1]), the paper's (h, r, l, θ, ρ, δx, δy, vx, vy
            when the stroke turns toward +δ_across, so that a policy knows which side of a
            corner is outside), 0 at stroke ends (h tells those);
     δx,δy  the previous action's offset (the raw action, along and across the stroke);
-    vx,vy  unit direction of the stroke at the next point, (P_{i+1} - P_{i-1}) normalised.
+    vx,vy  unit direction of the stroke at the next point, (P_{i+1} - P_{i-1}) normalised;
+    w      half the width the coarse stroke asks at the next point over the cap, minus 1
+           (clipped to [-1, 1]: above 0 the stroke is wider than the tool can write);
+    d      contour distance at the next coarse point over the cap (is the point on the ink);
+    lag    the unrefined angle at the next point less the last angle, wrapped, / 180° (the
+           fude's angle lag; for the marker, the turn the width asks; 0 for the brush);
+    δr,δθ  the previous action's size and angle offsets (0 where the tool has none).
 
-Action (Box [-1, 1]): (δ_along, δ_across) × ``max_offset`` · W, an offset of P_i expressed in
-the stroke's frame (so that a policy is rotation-invariant), plus, for the fude pen and the flat
-marker whose orientation the wrist controls, a turn of θ in units of the tool's turn step.
+Action (Box [-1, 1]), a *residual* from the unrefined pose (calli.utensils.poses_along of the
+same points), so that the zero action writes exactly the unrefined trajectory for every tool:
+(δ_along, δ_across) × ``max_offset`` · W, an offset of P_i in the stroke's frame (a policy is
+then rotation-invariant); for tools whose size follows pressure (brush, fude), δr ×
+``size_offset`` · W added to the coarse size; for tools whose angle the wrist sets (fude,
+marker), δθ × the tool's ``residual_turn_deg`` added to the unrefined angle.
 
 Rewards, per step t of a T-point stroke (the paper's eq. 1–3, with the sum split over steps):
     shape    R_ada / T, where for h in [0.2, 0.8]
@@ -75,12 +85,13 @@ from calli.refine.glyphs import (
     directions,
     synthetic_glyphs,
 )
-from calli.utensils import Utensil, get_tool, wrap_deg
+from calli.utensils import Utensil, get_tool, poses_along, wrap_deg
 
 ENV_ID = "calli/CalliEnv-v0"
-OBS_DIM = 9
-#: Version of the state's meaning; 2: signed curvature. A policy card records the one it saw.
-OBS_VERSION = 2
+OBS_DIM = 14
+#: Version of the state's meaning; 2: signed curvature; 3: residual action from the unrefined
+#: pose and the state's w, d, lag, δr, δθ. A policy card records the one it saw.
+OBS_VERSION = 3
 IOU_SCALE = 80.0
 _SHIFT = 4
 _ONE = 1 << _SHIFT
@@ -88,9 +99,10 @@ _SS = 4  # supersampling, as calli.render
 
 
 def action_dim(tool: str | Utensil) -> int:
-    """2 offsets, plus a turn for tools whose angle the wrist sets."""
+    """2 offsets, plus a size offset for tools pressed harder or lighter, plus an angle offset
+    for tools whose angle the wrist sets."""
     t = get_tool(tool) if isinstance(tool, str) else tool
-    return 3 if t.controls_theta else 2
+    return 2 + int(t.has_size) + int(t.controls_theta)
 
 
 def r_cap_px(tool: Utensil, canvas_w: float) -> float:
@@ -114,8 +126,9 @@ class CalliEnv(gym.Env):
         glyphs: Sequence[Strokes] | None = None,
         *,
         max_offset: float = 0.025,
+        size_offset: float = 0.01,
         step_px: float | None = None,
-        extend: int = 1,
+        extend: int = 0,
         dense_iou: bool = True,
         scope: str = "territory",
         n_synthetic: int = 16,
@@ -133,9 +146,10 @@ class CalliEnv(gym.Env):
         if scope not in ("territory", "glyph"):
             raise ValueError(f"scope is 'territory' or 'glyph', not {scope!r}")
         self.max_offset = max_offset
+        self.size_offset = size_offset
         self.dense_iou = dense_iou
         self.scope = scope
-        self.ctx_key = (self.tool.name, max_offset)
+        self.ctx_key = (self.tool.name, max_offset, size_offset)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (action_dim(self.tool),), np.float32)
         self.poses: np.ndarray = np.zeros((0, 4))
@@ -164,6 +178,10 @@ class CalliEnv(gym.Env):
         self.V, self.RHO = directions(self.P)
         self.cap = r_cap_px(self.tool, w)
         self.off_px = self.max_offset * w
+        self.size_px = self.size_offset * w
+        widths = g.widths[k] if g.widths else np.zeros(len(self.P))
+        self.W = widths
+        self.base = poses_along(self.tool, np.column_stack([self.P, widths]), w)
         # The window holds every footprint this stroke can stamp.
         reach = self.off_px + self._reach_px(w) + 2
         h_img, w_img = g.mask.shape
@@ -192,9 +210,8 @@ class CalliEnv(gym.Env):
         self.prev_poly: np.ndarray | None = None
         self.prev_act = np.zeros(self.action_space.shape, np.float32)
         self.r = min(bilinear(g.dist, *self.P[0]), self.cap)
-        self.theta = float(
-            self.tool.initial_theta(math.degrees(math.atan2(self.V[0, 1], self.V[0, 0])))
-        )
+        self.size = float(self.base[0, 2])
+        self.theta = float(self.base[0, 3])
         self.poses = np.zeros((len(self.P), 4))
 
     def _reach_px(self, w: float) -> float:
@@ -208,19 +225,25 @@ class CalliEnv(gym.Env):
         j = min(self.i, n - 1)
         v = self.V[j]
         rel = wrap_deg(self.theta - math.degrees(math.atan2(v[1], v[0]))) / 180.0
-        d = self.prev_act
+        lag = wrap_deg(self.base[j, 3] - self.theta) / 180.0 if self.tool.controls_theta else 0.0
+        d = self._split(self.prev_act)
         return np.clip(
             np.array(
                 [
                     j / max(n - 1, 1),
                     self.r / self.cap,
-                    self._length_ratio(self.r),
+                    self._length_ratio(self.size),
                     rel,
                     self.RHO[j],
                     d[0],
                     d[1],
                     v[0],
                     v[1],
+                    self.W[j] / 2 / self.cap - 1.0,
+                    bilinear(self.g.dist, *self.P[j]) / self.cap,
+                    lag,
+                    d[2],
+                    d[3],
                 ],
                 np.float32,
             ),
@@ -228,30 +251,30 @@ class CalliEnv(gym.Env):
             1.0,
         )
 
+    def _split(self, action: np.ndarray) -> tuple[float, float, float, float]:
+        """(δ_along, δ_across, δr, δθ) of an action, 0 where the tool has no such dimension."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        k = 2
+        dr = dt = 0.0
+        if self.tool.has_size:
+            dr, k = float(a[k]), k + 1
+        if self.tool.controls_theta:
+            dt = float(a[k])
+        return float(a[0]), float(a[1]), dr, dt
+
     # ------------------------------------------------------------------ one step
 
     def place(self, action: np.ndarray) -> np.ndarray:
-        """The pose (x, y, r, θ) the action gives at the current point (no stamping)."""
-        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        p, v = self.P[self.i], self.V[self.i]
+        """The pose (x, y, size, θ, r) the action gives at the current point (no stamping): the
+        unrefined pose moved by the residual action; r is the contour distance there."""
+        da, dx, dr, dt = self._split(action)
+        bx, by, bsize, btheta = self.base[self.i]
+        v = self.V[self.i]
         nrm = np.array([-v[1], v[0]])
-        pos = p + self.off_px * (a[0] * v + a[1] * nrm)
+        pos = np.array([bx, by]) + self.off_px * (da * v + dx * nrm)
         r = min(bilinear(self.g.dist, pos[0], pos[1]), self.cap)
-        if self.i == 0:
-            motion = math.degrees(math.atan2(v[1], v[0]))
-        else:
-            m = pos - self.poses[self.i - 1, :2]
-            motion = (
-                math.degrees(math.atan2(m[1], m[0]))
-                if np.hypot(*m) > 0.1
-                else math.degrees(math.atan2(v[1], v[0]))
-            )
-        turn = float(a[2]) if self.tool.controls_theta else 0.0
-        if self.i == 0 and not self.tool.controls_theta:
-            theta = self.theta
-        else:
-            theta = self.tool.next_theta(self.theta, motion, turn)
-        size = self.tool.pose_size(r, self.g.canvas_w)
+        size = min(max(bsize + dr * self.size_px, 0.5), self.cap) if dr else bsize
+        theta = float(wrap_deg(btheta + dt * self.tool.residual_turn_deg)) if dt else btheta
         return np.array([pos[0], pos[1], size, theta, r])
 
     def step(self, action):
@@ -296,7 +319,8 @@ class CalliEnv(gym.Env):
             pass
         elif middle:
             if self.i > 0:
-                q, q0 = max(r, 0.5) / self.cap, max(self.r, 0.5) / self.cap
+                now, last = (size, self.size) if self.tool.has_size else (r, self.r)
+                q, q0 = max(now, 0.5) / self.cap, max(last, 0.5) / self.cap
                 reward -= math.sqrt(1 / q) * abs(1 / q - 1 / q0) / n
         else:
             sl, m4 = foot
@@ -319,7 +343,7 @@ class CalliEnv(gym.Env):
             self.n_out += int((new & ~self.G[sl] & self.free[sl]).sum())
         if self.i < len(self.poses):
             self.poses[self.i] = (x, y, size, theta)
-        self.prev_poly, self.r, self.theta = poly, r, theta
+        self.prev_poly, self.r, self.size, self.theta = poly, r, size, theta
         self.i += 1
         return reward
 

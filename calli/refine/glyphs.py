@@ -16,20 +16,23 @@ from calli.formats import Strokes, decode_glyph
 from calli.geometry import STAMP_SHIFT, resample_polyline, sample_stroke
 
 
-def stroke_points(strokes: Strokes, step_px: float, extend: int = 1) -> list[np.ndarray]:
-    """Points P_i (N, 2) of each coarse stroke, ``step_px`` apart, with ``extend`` points
-    extrapolated past each end: skeleton-like strokes stop short of the ink's ends, and the
-    agent can only reach as far as an offset from a point."""
+def stroke_samples(strokes: Strokes, step_px: float, extend: int = 0) -> list[np.ndarray]:
+    """Points (N, 3: x, y, full width px) of each coarse stroke with segments, ``step_px``
+    apart, with ``extend`` points extrapolated past each end (at the end's width). The env
+    writes from these and :func:`calli.refine.infer.unrefined` writes them as they are, so the
+    zero action is exactly the unrefined writing."""
     out = []
     for st in strokes.strokes:
-        xy = resample_polyline(sample_stroke(st, step_px=1.0)[:, :2], step_px)
+        if not st.segments:
+            continue
+        xy = resample_polyline(sample_stroke(st, step_px=1.0), step_px)
         if len(xy) == 1:
-            xy = np.vstack([xy, xy + [0.5, 0.0]])
+            xy = np.vstack([xy, xy + [0.5, 0.0, 0.0]])
         for _ in range(extend):
-            d0, d1 = xy[0] - xy[1], xy[-1] - xy[-2]
+            d0, d1 = xy[0, :2] - xy[1, :2], xy[-1, :2] - xy[-2, :2]
             n0, n1 = np.hypot(*d0), np.hypot(*d1)
-            head = xy[0] + d0 / max(n0, 1e-6) * step_px
-            tail = xy[-1] + d1 / max(n1, 1e-6) * step_px
+            head = np.r_[xy[0, :2] + d0 / max(n0, 1e-6) * step_px, xy[0, 2]]
+            tail = np.r_[xy[-1, :2] + d1 / max(n1, 1e-6) * step_px, xy[-1, 2]]
             xy = np.vstack([head, xy, tail])
         out.append(xy)
     return out
@@ -61,11 +64,12 @@ class Glyph:
     points: list[np.ndarray]  # per stroke (N, 2) px
     territory: np.ndarray  # (H, W) int16: index of the nearest stroke on ink, -1 elsewhere
     canvas_w: int
+    widths: list[np.ndarray] = field(default_factory=list)  # per stroke (N,): the coarse width
     # per (tool, max_offset): the zero-action ink of every stroke, for scope="glyph" (see CalliEnv)
     context: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_strokes(cls, strokes: Strokes, step_px: float | None = None, extend: int = 1) -> Glyph:
+    def from_strokes(cls, strokes: Strokes, step_px: float | None = None, extend: int = 0) -> Glyph:
         if strokes.glyph_png is None:
             raise ValueError("the strokes carry no glyph image; refinement needs the glyph")
         mask = decode_glyph(strokes.glyph_png)
@@ -80,8 +84,11 @@ class Glyph:
                 > 0
             )
         step = step_px if step_px is not None else 4.0 * w / 256
-        pts = stroke_points(strokes, step, extend)
-        return cls(mask, contour_distance(mask), pts, territories(mask, pts), w)
+        xyw = stroke_samples(strokes, step, extend)
+        pts = [p[:, :2] for p in xyw]
+        return cls(
+            mask, contour_distance(mask), pts, territories(mask, pts), w, [p[:, 2] for p in xyw]
+        )
 
 
 def contour_distance(mask: np.ndarray) -> np.ndarray:

@@ -26,8 +26,9 @@ from calli.formats import (
     Trajectory,
     decode_glyph,
 )
-from calli.geometry import join_false_breaks, sample_stroke
+from calli.geometry import join_false_breaks
 from calli.refine.env import OBS_VERSION, CalliEnv, Glyph
+from calli.refine.glyphs import stroke_samples
 from calli.utensils import get_tool, poses_along
 
 METHOD = "calli.refine.sac"
@@ -114,10 +115,13 @@ def _rollout(
         policy.tool,
         [glyph],
         max_offset=cfg["max_offset"],
+        size_offset=cfg.get("size_offset", 0.01),
         dense_iou=cfg["dense_iou"],
         scope=cfg.get("scope", "territory"),
     )
-    base = unrefined(strokes, policy.tool, cfg["step_frac"] * w).strokes if guard else None
+    base = None
+    if guard:
+        base = unrefined(strokes, policy.tool, cfg["step_frac"] * w, cfg["extend"]).strokes
     out, n = [], 0
     for k in range(len(glyph.points)):
         obs, _ = env.reset(options={"glyph": 0, "stroke": k})
@@ -241,14 +245,15 @@ def _trajectory(strokes: Strokes, tool: str, poses, policy: Policy) -> Trajector
     )
 
 
-def unrefined(strokes: Strokes, tool: str, step_px: float | None = None) -> Trajectory:
-    """The baseline: the coarse strokes written directly with the tool (poses_along)."""
+def unrefined(
+    strokes: Strokes, tool: str, step_px: float | None = None, extend: int = 0
+) -> Trajectory:
+    """The baseline: the coarse strokes written directly with the tool (poses_along), at the
+    points the env writes from, so that a policy's zero action gives exactly this."""
     t = get_tool(tool)
     w = strokes.canvas.width_px
     step = step_px if step_px is not None else 4.0 * w / 256
-    poses = tuple(
-        poses_along(t, sample_stroke(st, step), w) for st in strokes.strokes if st.segments
-    )
+    poses = tuple(poses_along(t, xyw, w) for xyw in stroke_samples(strokes, step, extend))
     return Trajectory(
         canvas=strokes.canvas,
         tool=Tool(tool, t.params()),

@@ -87,13 +87,16 @@ class SACSettings:
     """Glyphs kept out of training for evaluation (when there are at least 4× as many)."""
     max_offset: float = 0.025
     """Largest offset of the tool from P_i, as a fraction of the canvas width."""
+    size_offset: float = 0.01
+    """Largest change of the tool's size from the coarse stroke's, as a fraction of the canvas
+    width (brush and fude; the marker's size is fixed)."""
     step_frac: float = 4.0 / 256
     """Spacing of the points P_i, as a fraction of the canvas width (4 px at 256)."""
-    extend: int = 1
-    """Points extrapolated past each end of a coarse stroke."""
+    extend: int = 0
+    """Points extrapolated past each end of a coarse stroke (fitted strokes reach the ends)."""
     dense_iou: bool = True
     """Pay 80·IoU as per-step increments (same undiscounted sum) rather than at the end."""
-    scope: str = "territory"
+    scope: str = "glyph"
     """What the IoU reward measures: the stroke's "territory", or the whole "glyph" in the
     stroke's window with the other strokes written by the zero action (see calli.refine.env)."""
     zero_init_mean: bool = True
@@ -115,6 +118,7 @@ class SACSettings:
     def env_config(self) -> dict:
         return {
             "max_offset": self.max_offset,
+            "size_offset": self.size_offset,
             "extend": self.extend,
             "dense_iou": self.dense_iou,
             "scope": self.scope,
