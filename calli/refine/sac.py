@@ -79,7 +79,7 @@ class SACSettings:
     """Gradient steps per collected env step (the authors' 2 is unaffordable on a CPU core)."""
     total_steps: int = 2_000_000
     """Env steps to train for (a ``max_minutes`` limit may stop earlier)."""
-    eval_every: int = 20_000
+    eval_every: int = 15_000
     """Env steps between deterministic evaluations (and checkpoints)."""
     eval_strokes: int = 600
     """Strokes in the fixed evaluation set."""
