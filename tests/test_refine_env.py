@@ -213,3 +213,25 @@ def test_marker_nib_matches_the_stroke_width():
         assert trace == pytest.approx(width)
     # of the two angles with that trace, the one nearer the present angle
     assert m.unrefined_theta(30.0, 0.0, 12.0, w) > 0 > m.unrefined_theta(-30.0, 0.0, 12.0, w)
+
+
+@pytest.mark.parametrize("scope", ["glyph", "territory"])
+def test_zero_action_iou_is_what_the_unrefined_poses_score(scope, glyphs):
+    """The guard compares a policy with the unrefined poses through zero_action_iou, which in
+    glyph scope reads the context instead of writing the stroke again."""
+    env = CalliEnv("marker", glyphs, scope=scope)
+    for gi in range(len(glyphs)):
+        for k in range(len(env.glyphs[gi].points)):
+            env.reset(options={"glyph": gi, "stroke": k})
+            fast = env.zero_action_iou()
+            base = env.base.copy()
+            assert fast == pytest.approx(env.replay(gi, k, base), abs=1e-12)
+
+
+def test_inference_does_not_import_gymnasium():
+    import subprocess
+    import sys
+
+    code = "import sys, calli.refine.infer; print('gymnasium' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -348,7 +348,10 @@ def refine(
                 )
                 step(n, n)
         else:
-            with Recorder(rerun, "refine") as rec, _progress_bar("finetune", finetune) as step:
+            from contextlib import nullcontext
+
+            bar = _progress_bar("finetune", finetune) if finetune else nullcontext(None)
+            with Recorder(rerun, "refine") as rec, bar as step:  # no rich import without a bar
                 traj = run(
                     strokes,
                     tool,

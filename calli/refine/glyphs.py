@@ -69,10 +69,18 @@ class Glyph:
     context: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_strokes(cls, strokes: Strokes, step_px: float | None = None, extend: int = 0) -> Glyph:
-        if strokes.glyph_png is None:
-            raise ValueError("the strokes carry no glyph image; refinement needs the glyph")
-        mask = decode_glyph(strokes.glyph_png)
+    def from_strokes(
+        cls,
+        strokes: Strokes,
+        step_px: float | None = None,
+        extend: int = 0,
+        mask: np.ndarray | None = None,
+    ) -> Glyph:
+        """``mask``: the glyph's ink, when the caller has decoded it already."""
+        if mask is None:
+            if strokes.glyph_png is None:
+                raise ValueError("the strokes carry no glyph image; refinement needs the glyph")
+            mask = decode_glyph(strokes.glyph_png)
         w = strokes.canvas.width_px
         if mask.shape != (strokes.canvas.height_px, w):
             mask = (

@@ -27,8 +27,8 @@ from calli.formats import (
     decode_glyph,
 )
 from calli.geometry import join_false_breaks
-from calli.refine.env import OBS_VERSION, CalliEnv, Glyph
-from calli.refine.glyphs import stroke_samples
+from calli.refine.glyphs import Glyph, stroke_samples
+from calli.refine.writer import OBS_VERSION, StrokeWriter
 from calli.utensils import get_tool, poses_along
 
 METHOD = "calli.refine.sac"
@@ -104,14 +104,19 @@ def _glyph_mask(strokes: Strokes) -> np.ndarray:
 
 
 def _rollout(
-    policy: Policy, strokes: Strokes, recorder=None, guard: bool = True
+    policy: Policy,
+    strokes: Strokes,
+    recorder=None,
+    guard: bool = True,
+    mask: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
     """The policy's poses for every stroke. With ``guard``, a stroke whose policy poses cover
-    its share of the glyph worse (territory IoU) than the unrefined poses keeps those."""
+    its share of the glyph worse than the unrefined poses keeps those (the env's IoU: with the
+    shipped cards' scope, the whole glyph in the stroke's window, the others unrefined)."""
     cfg = policy.card["env"]
     w = strokes.canvas.width_px
-    glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"])
-    env = CalliEnv(
+    glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"], mask)
+    env = StrokeWriter(
         policy.tool,
         [glyph],
         max_offset=cfg["max_offset"],
@@ -119,12 +124,11 @@ def _rollout(
         dense_iou=cfg["dense_iou"],
         scope=cfg.get("scope", "territory"),
     )
-    base = None
-    if guard:
-        base = unrefined(strokes, policy.tool, cfg["step_frac"] * w, cfg["extend"]).strokes
     out, n = [], 0
     for k in range(len(glyph.points)):
-        obs, _ = env.reset(options={"glyph": 0, "stroke": k})
+        obs = env.start(0, k)
+        base = env.base.copy()
+        zero = env.zero_action_iou() if guard else 0.0
         done = False
         while not done:
             obs, _, done, _, _ = env.step(policy.act(obs))
@@ -135,10 +139,10 @@ def _rollout(
                 recorder.scalar("refine/r_px", r)
                 n += 1
         poses = _trim(env.poses.copy(), glyph.dist)
-        if base is not None:
+        if guard:
             mine = env.iou if len(poses) == len(env.poses) else env.replay(0, k, poses)
-            if env.replay(0, k, base[k]) > mine:
-                poses = base[k]
+            if zero > mine:
+                poses = base
         out.append(poses)
     return tuple(out)
 
@@ -191,11 +195,11 @@ def refine(
         raise InputError("there are no strokes to refine")
     mask = _glyph_mask(strokes)
     joined = join_false_breaks(strokes, mask)
-    poses = _rollout(policy, joined, recorder, guard)
+    poses = _rollout(policy, joined, recorder, guard, mask)
     traj = _trajectory(joined, tool, poses, policy)
     if finetune_steps > 0:
         tuned = finetune(policy, joined, finetune_steps, progress=progress, seed=seed)
-        cand = _trajectory(joined, tool, _rollout(tuned, joined, guard=guard), tuned)
+        cand = _trajectory(joined, tool, _rollout(tuned, joined, guard=guard, mask=mask), tuned)
         if iou(cand, mask) > iou(traj, mask):
             traj = replace(
                 cand,
