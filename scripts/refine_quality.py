@@ -1,15 +1,16 @@
 """Refinement quality per tool on a 50-glyph subset of the benchmark.
 
-For every glyph the coarse strokes come from the unsupervised skeleton baseline
-(calli.decompose.skeleton). Each tool then writes them twice: unrefined (calli.utensils
-.poses_along, the coarse strokes as they are) and refined by the shipped policy. Both are
+For every glyph the coarse strokes come from the default decomposer, the skeleton with the fit
+(``skeleton+fit``, what ``calli decompose`` gives; ``--no-fit``: the skeleton alone). Each tool
+then writes them twice: unrefined (calli.refine.infer.unrefined, the coarse strokes as they are,
+which is also the policy's zero action) and refined by the shipped policy. Both are
 rendered with calli.render.ink and compared with the glyph by IoU (coverage > 0.5 against
 the glyph's ink). Pen lifts are strokes − 1; ms/glyph times refine() alone, after a warm-up.
 "Policy only" is refine(guard=False): no per-stroke fallback to the unrefined poses. "Joined,
 unrefined" writes the coarse strokes after refine's false-break repair but without the policy,
 so that the policy's own share of the gain shows.
 
-    python scripts/refine_quality.py [--n 50] [--set kaiti200] [--json OUT]
+    python scripts/refine_quality.py [--n 50] [--set kaiti200] [--no-fit] [--json OUT]
     python scripts/refine_quality.py --docs docs      # the README images, docs/refine-{tool}.png
 """
 
@@ -86,22 +87,21 @@ def main() -> None:
         "--docs", default=None, help="write the README images into this folder and stop"
     )
     ap.add_argument("--image", default=None, help="glyph image for --docs (default: 永)")
-    ap.add_argument("--fit", action="store_true", help="coarse strokes fitted to the glyph")
+    ap.add_argument(
+        "--no-fit", action="store_true", help="coarse strokes from the skeleton alone, unfitted"
+    )
     args = ap.parse_args()
     if args.docs:
         docs_images(args.docs, args.image, args.weights_dir)
         return
 
-    import torch
-
-    torch.set_num_threads(1)
     from calli.bench.groundtruth import load_set
     from calli.decompose.methods import make
     from calli.geometry import join_false_breaks
     from calli.refine.infer import _glyph_mask, iou, load_policy, pen_lifts, refine, unrefined
 
     glyphs = subset(load_set(args.set), args.n)
-    run = make("skeleton+fit" if args.fit else "skeleton")
+    run = make("skeleton" if args.no_fit else "skeleton+fit")
     coarse = [run(g.image) for g in glyphs]
     masks = [g.ink for g in glyphs]
     rows = []
@@ -130,6 +130,7 @@ def main() -> None:
                 "iou_refined": float(ir.mean()),
                 "iou_policy_only": float(np.mean(ip)),
                 "glyphs_improved": int((ir > iu).sum()),
+                "glyphs_worse": int((ir < iu).sum()),
                 "pen_lifts_coarse": int(sum(lc)),
                 "pen_lifts_refined": int(sum(lr)),
                 "glyphs_with_more_lifts": int(sum(b > a for a, b in zip(lc, lr, strict=True))),
@@ -139,19 +140,19 @@ def main() -> None:
                 "policy_train_seconds": policy.card.get("train_seconds"),
             }
         )
-    how = "skeleton, fitted (calli.decompose.fit)" if args.fit else "calli.decompose.skeleton"
+    how = "calli.decompose.skeleton" if args.no_fit else "skeleton, fitted (calli.decompose.fit)"
     print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from {how}\n")
     print(
         "| tool | IoU unrefined | IoU joined, unrefined | IoU refined | IoU policy only (no guard) "
-        "| glyphs improved | pen lifts coarse → refined | ms/glyph (max) |"
+        "| glyphs improved | glyphs worse | pen lifts coarse → refined | ms/glyph (max) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(
             f"| {r['tool']} | {r['iou_unrefined']:.3f} | {r['iou_joined_unrefined']:.3f} | "
             f"{r['iou_refined']:.3f} | "
             f"{r['iou_policy_only']:.3f} | "
-            f"{r['glyphs_improved']}/{r['glyphs']} | "
+            f"{r['glyphs_improved']}/{r['glyphs']} | {r['glyphs_worse']} | "
             f"{r['pen_lifts_coarse']} → {r['pen_lifts_refined']} | "
             f"{r['ms_per_glyph']:.0f} ({r['ms_per_glyph_max']:.0f}) |"
         )
