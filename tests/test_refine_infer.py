@@ -116,3 +116,45 @@ def test_recorder_logs_footprints(tmp_path, glyphs):
     with Recorder(out, "refine") as rec:
         refine(glyphs[0], "fude", recorder=rec)
     assert out.stat().st_size > 1000
+
+
+def test_a_policy_for_an_older_state_is_refused(tmp_path):
+    """State v3 (residual action) changed what every input means: an older card is refused."""
+    import json
+    import shutil
+
+    from calli.errors import ModelError
+
+    src = default_weights("fude")
+    dst = tmp_path / "refine-fude.safetensors"
+    shutil.copyfile(src, dst)
+    card = json.loads(src.with_suffix(".json").read_text())
+    card["obs_version"] = 2
+    dst.with_suffix(".json").write_text(json.dumps(card))
+    with pytest.raises(ModelError, match="retrain"):
+        load_policy("fude", dst)
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_the_guard_never_writes_a_stroke_worse_than_unrefined(tool, glyphs):
+    """Stroke by stroke, the guarded result scores at least the unrefined poses."""
+    from calli.refine.glyphs import Glyph
+    from calli.refine.writer import StrokeWriter
+
+    policy = load_policy(tool)
+    cfg = policy.card["env"]
+    for s in glyphs[:3]:
+        joined = join_false_breaks(s, _mask(s))
+        traj = refine(s, tool, policy=policy)
+        g = Glyph.from_strokes(joined, cfg["step_frac"] * 256, cfg["extend"])
+        env = StrokeWriter(
+            tool,
+            [g],
+            max_offset=cfg["max_offset"],
+            size_offset=cfg["size_offset"],
+            scope=cfg["scope"],
+        )
+        for k, poses in enumerate(traj.strokes):
+            env.start(0, k)
+            zero = env.zero_action_iou()
+            assert env.replay(0, k, poses) >= zero - 1e-12

@@ -13,11 +13,11 @@ authors' code used τ = 0.005 and a learnt α; we do the same, with the standard
 
 The recipe starts from the coarse strokes themselves. The untrained policy is the zero action
 (the mean layer is zeroed) with a small, state-independent σ = 0.2, warm-up collects with that
-policy rather than uniform actions, α starts at e^-3, and for the first 4000 gradient steps only
+policy rather than uniform actions, α starts at e^-3, and for the first 1500 gradient steps only
 the critics learn. Without that, the actor follows an untrained critic's action gradient, which
 is noise: in our runs the deterministic policy's held-out IoU fell from 0.882 to 0.844 within
 20k steps and took 100k steps to climb back. The shipped policies are the best of the
-deterministic evaluations, every 20k steps, on 600 strokes of 50 held-out glyphs.
+deterministic evaluations, every 15k steps, on 600 strokes of 50 held-out glyphs.
 
 Files: the actor, both critics and log α go into one safetensors file (no pickles), with a
 JSON card beside it that holds everything needed to rebuild the networks and the env.
@@ -106,7 +106,7 @@ class SACSettings:
     """With ``zero_init_mean``: start the actor's σ head at this log σ (state-independent), and
     warm up with that policy instead of uniform actions, so that exploration starts near the
     coarse points rather than all over the action box."""
-    actor_delay: int = 4000
+    actor_delay: int = 1500
     """Gradient steps at the start in which only the critics (and α) learn. An untrained
     critic's action gradient is noise, and following it drags a good initial policy (see
     ``zero_init_mean``) far from the coarse points before the critic knows better."""
