@@ -1,11 +1,12 @@
 """Apply a trained refinement policy to coarse strokes: Strokes → Trajectory.
 
-The shipped actor is a 9 → 64 → 128 → |a| MLP; it runs here in plain numpy (no torch, no
-tianshou import), a few microseconds per step, so that refining a glyph costs milliseconds.
-Before the policy runs, false breaks are joined (calli.geometry.join_false_breaks): when one
-stroke ends where the next begins, the gap between them lies inside the ink and the directions
-agree, the two are written as one stroke (the paper's Fig. 6 repair). Joining only ever removes
-pen lifts.
+The shipped actor is a 14 → 64 → 128 → |a| MLP; it runs here in plain numpy (no torch, no
+tianshou or gymnasium import), a few microseconds per step, so that refining a glyph costs
+milliseconds. Its action is a residual from the unrefined pose (calli.refine.writer), so a
+policy that has learnt nothing writes exactly what :func:`unrefined` writes. Before the policy
+runs, false breaks are joined (calli.geometry.join_false_breaks): when one stroke ends where the
+next begins, the gap between them lies inside the ink and the directions agree, the two are
+written as one stroke (the paper's Fig. 6 repair). Joining only ever removes pen lifts.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ class Policy:
     mu: tuple[np.ndarray, np.ndarray]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """tanh(μ(s)) for one observation (9,) or a batch (B, 9)."""
+        """tanh(μ(s)) for one observation (OBS_DIM,) or a batch (B, OBS_DIM)."""
         h = np.asarray(obs, np.float32)
         for w, b in self.hidden:
             h = np.maximum(h @ w.T + b, 0.0)
