@@ -13,7 +13,7 @@ authors' code used τ = 0.005 and a learnt α; we do the same, with the standard
 
 The recipe starts from the coarse strokes themselves. The untrained policy is the zero action
 (the mean layer is zeroed) with a small, state-independent σ = 0.2, warm-up collects with that
-policy rather than uniform actions, α starts at e^-3, and for the first 1500 gradient steps only
+policy rather than uniform actions, α starts at e^-3, and for the first 1000 gradient steps only
 the critics learn. Without that, the actor follows an untrained critic's action gradient, which
 is noise: in our runs the deterministic policy's held-out IoU fell from 0.882 to 0.844 within
 20k steps and took 100k steps to climb back. The shipped policies are the best of the
@@ -65,8 +65,9 @@ class SACSettings:
     """Starting log α when it is learnt."""
     target_entropy_per_dim: float = -1.0
     """Target entropy per action dimension for the learnt α (−|a| in total by default)."""
-    batch_size: int = 1024
-    """Gradient batch size (paper: 2^10)."""
+    batch_size: int = 256
+    """Gradient batch size (the paper's 2^10 costs 4× a step; a short run gains more from
+    more steps)."""
     buffer_size: int = 2**20
     """Replay buffer size (paper: 2^20)."""
     n_envs: int = 8
@@ -75,7 +76,7 @@ class SACSettings:
     """Random-action steps collected before learning."""
     collect_steps: int = 64
     """Env steps collected between two rounds of gradient updates."""
-    updates_per_step: float = 0.25
+    updates_per_step: float = 1.0
     """Gradient steps per collected env step (the authors' 2 is unaffordable on a CPU core)."""
     total_steps: int = 2_000_000
     """Env steps to train for (a ``max_minutes`` limit may stop earlier)."""
@@ -106,7 +107,7 @@ class SACSettings:
     """With ``zero_init_mean``: start the actor's σ head at this log σ (state-independent), and
     warm up with that policy instead of uniform actions, so that exploration starts near the
     coarse points rather than all over the action box."""
-    actor_delay: int = 1500
+    actor_delay: int = 1000
     """Gradient steps at the start in which only the critics (and α) learn. An untrained
     critic's action gradient is noise, and following it drags a good initial policy (see
     ``zero_init_mean``) far from the coarse points before the critic knows better."""
