@@ -8,6 +8,7 @@ table gives the median of the rounds. Then, in this process, the parts of one re
 importing calli.refine.infer, loading the policy, and refine() itself.
 
     python scripts/refine_speed.py [--rounds 7] [--tools brush,fude,marker] [--weights-dir D]
+        [--baseline /work/main]
 """
 
 from __future__ import annotations
@@ -33,6 +34,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--tools", default="brush,fude,marker")
     ap.add_argument("--weights-dir", default=None, help="folder with refine-{tool}.safetensors")
+    ap.add_argument(
+        "--baseline",
+        default=None,
+        help="another calli checkout (e.g. /work/main): its refine, with its shipped policies, "
+        "runs in the same rounds",
+    )
     args = ap.parse_args()
     tools = args.tools.split(",")
     calli = [sys.executable, "-m", "calli.cli"]
@@ -66,13 +73,20 @@ def main() -> None:
             "-o",
             out,
         ]
-    times: dict[str, list[float]] = {k: [] for k in cmds}
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    for c in cmds.values():  # one warm-up each: the OS file cache
-        wall(c, env=env)
+    envs = dict.fromkeys(cmds, env)
+    if args.baseline:
+        old = {**env, "PYTHONPATH": str(Path(args.baseline).resolve())}
+        for tool in tools:
+            k = f"baseline ({args.baseline}): calli refine strokes.json --tool {tool}"
+            cmds[k] = [*calli, "refine", str(strokes), "--tool", tool, "-o", str(tmp / "old.json")]
+            envs[k] = old
+    times: dict[str, list[float]] = {k: [] for k in cmds}
+    for k, c in cmds.items():  # one warm-up each: the OS file cache
+        wall(c, env=envs[k])
     for _ in range(args.rounds):
         for k, c in cmds.items():
-            times[k].append(wall(c, env=env))
+            times[k].append(wall(c, env=envs[k]))
     bare = statistics.median(times["python -c pass"])
     print(
         f"one glyph (永, {args.rounds} rounds, median wall; "
