@@ -307,7 +307,9 @@ def train_policy(
 
     if not state["history"]:
         zero = evaluate(lambda o: np.zeros(action_dim(tool), np.float32), eval_env, pairs)
-        state["history"].append({"env_steps": 0, "zero_action": zero, **score()})
+        # Saved like any evaluation, so that the shipped policy is never worse than the start.
+        start = {"env_steps": 0, "zero_action": zero, **score()}
+        _save_all(algo, tool, settings, state, info, out, time.monotonic() - t_start, start)
     # Warm-up: random actions (after a resume, the fresh buffer is refilled the same way).
     warm = settings.warmup_steps if init is None or state["env_steps"] else settings.batch_size
     with policy_within_training_step(algo.policy):
