@@ -315,7 +315,14 @@ def refine(
         str | None, typer.Option("--weights", help="Policy weights; default: the shipped one.")
     ] = None,
     finetune: Annotated[
-        int, typer.Option("--finetune", min=0, help="Continue SAC on this glyph for N steps.")
+        int,
+        typer.Option(
+            "--finetune",
+            min=0,
+            help="Continue SAC on this glyph for N steps, keeping the result only if it is "
+            "better. Slow (about a minute per 1000 steps on a busy core) and, measured on "
+            "held-out glyphs, 2000 steps gained nothing for the marker.",
+        ),
     ] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
     rerun: Rerun = None,
