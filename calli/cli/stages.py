@@ -331,7 +331,14 @@ def refine(
         str | None, typer.Option("--weights", help="Policy weights; default: the shipped one.")
     ] = None,
     finetune: Annotated[
-        int, typer.Option("--finetune", min=0, help="Continue SAC on this glyph for N steps.")
+        int,
+        typer.Option(
+            "--finetune",
+            min=0,
+            help="Continue SAC on this glyph for N steps, keeping the result only if it is "
+            "better. Slow (about a minute per 1000 steps on a busy core) and, measured on "
+            "held-out glyphs, 2000 steps gained nothing for the marker.",
+        ),
     ] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
     rerun: Rerun = None,
@@ -364,7 +371,10 @@ def refine(
                 )
                 step(n, n)
         else:
-            with Recorder(rerun, "refine") as rec, _progress_bar("finetune", finetune) as step:
+            from contextlib import nullcontext
+
+            bar = _progress_bar("finetune", finetune) if finetune else nullcontext(None)
+            with Recorder(rerun, "refine") as rec, bar as step:  # no rich import without a bar
                 traj = run(
                     strokes,
                     tool,

@@ -1,11 +1,12 @@
 """Apply a trained refinement policy to coarse strokes: Strokes → Trajectory.
 
-The shipped actor is a 9 → 64 → 128 → |a| MLP; it runs here in plain numpy (no torch, no
-tianshou import), a few microseconds per step, so that refining a glyph costs milliseconds.
-Before the policy runs, false breaks are joined (calli.geometry.join_false_breaks): when one
-stroke ends where the next begins, the gap between them lies inside the ink and the directions
-agree, the two are written as one stroke (the paper's Fig. 6 repair). Joining only ever removes
-pen lifts.
+The shipped actor is a 14 → 64 → 128 → |a| MLP; it runs here in plain numpy (no torch, no
+tianshou or gymnasium import), a few microseconds per step, so that refining a glyph costs
+milliseconds. Its action is a residual from the unrefined pose (calli.refine.writer), so a
+policy that has learnt nothing writes exactly what :func:`unrefined` writes. Before the policy
+runs, false breaks are joined (calli.geometry.join_false_breaks): when one stroke ends where the
+next begins, the gap between them lies inside the ink and the directions agree, the two are
+written as one stroke (the paper's Fig. 6 repair). Joining only ever removes pen lifts.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ from calli.formats import (
     Trajectory,
     decode_glyph,
 )
-from calli.geometry import join_false_breaks, sample_stroke
-from calli.refine.env import OBS_VERSION, CalliEnv, Glyph
+from calli.geometry import join_false_breaks
+from calli.refine.glyphs import Glyph, stroke_samples
+from calli.refine.writer import OBS_VERSION, StrokeWriter
 from calli.utensils import get_tool, poses_along
 
 METHOD = "calli.refine.sac"
@@ -46,7 +48,7 @@ class Policy:
     mu: tuple[np.ndarray, np.ndarray]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """tanh(μ(s)) for one observation (9,) or a batch (B, 9)."""
+        """tanh(μ(s)) for one observation (OBS_DIM,) or a batch (B, OBS_DIM)."""
         h = np.asarray(obs, np.float32)
         for w, b in self.hidden:
             h = np.maximum(h @ w.T + b, 0.0)
@@ -103,24 +105,31 @@ def _glyph_mask(strokes: Strokes) -> np.ndarray:
 
 
 def _rollout(
-    policy: Policy, strokes: Strokes, recorder=None, guard: bool = True
+    policy: Policy,
+    strokes: Strokes,
+    recorder=None,
+    guard: bool = True,
+    mask: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
     """The policy's poses for every stroke. With ``guard``, a stroke whose policy poses cover
-    its share of the glyph worse (territory IoU) than the unrefined poses keeps those."""
+    its share of the glyph worse than the unrefined poses keeps those (the env's IoU: with the
+    shipped cards' scope, the whole glyph in the stroke's window, the others unrefined)."""
     cfg = policy.card["env"]
     w = strokes.canvas.width_px
-    glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"])
-    env = CalliEnv(
+    glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"], mask)
+    env = StrokeWriter(
         policy.tool,
         [glyph],
         max_offset=cfg["max_offset"],
+        size_offset=cfg.get("size_offset", 0.01),
         dense_iou=cfg["dense_iou"],
         scope=cfg.get("scope", "territory"),
     )
-    base = unrefined(strokes, policy.tool, cfg["step_frac"] * w).strokes if guard else None
     out, n = [], 0
     for k in range(len(glyph.points)):
-        obs, _ = env.reset(options={"glyph": 0, "stroke": k})
+        obs = env.start(0, k)
+        base = env.base.copy()
+        zero = env.zero_action_iou() if guard else 0.0
         done = False
         while not done:
             obs, _, done, _, _ = env.step(policy.act(obs))
@@ -131,10 +140,10 @@ def _rollout(
                 recorder.scalar("refine/r_px", r)
                 n += 1
         poses = _trim(env.poses.copy(), glyph.dist)
-        if base is not None:
+        if guard:
             mine = env.iou if len(poses) == len(env.poses) else env.replay(0, k, poses)
-            if env.replay(0, k, base[k]) > mine:
-                poses = base[k]
+            if zero > mine:
+                poses = base
         out.append(poses)
     return tuple(out)
 
@@ -187,11 +196,11 @@ def refine(
         raise InputError("there are no strokes to refine")
     mask = _glyph_mask(strokes)
     joined = join_false_breaks(strokes, mask)
-    poses = _rollout(policy, joined, recorder, guard)
+    poses = _rollout(policy, joined, recorder, guard, mask)
     traj = _trajectory(joined, tool, poses, policy)
     if finetune_steps > 0:
         tuned = finetune(policy, joined, finetune_steps, progress=progress, seed=seed)
-        cand = _trajectory(joined, tool, _rollout(tuned, joined, guard=guard), tuned)
+        cand = _trajectory(joined, tool, _rollout(tuned, joined, guard=guard, mask=mask), tuned)
         if iou(cand, mask) > iou(traj, mask):
             traj = replace(
                 cand,
@@ -241,14 +250,15 @@ def _trajectory(strokes: Strokes, tool: str, poses, policy: Policy) -> Trajector
     )
 
 
-def unrefined(strokes: Strokes, tool: str, step_px: float | None = None) -> Trajectory:
-    """The baseline: the coarse strokes written directly with the tool (poses_along)."""
+def unrefined(
+    strokes: Strokes, tool: str, step_px: float | None = None, extend: int = 0
+) -> Trajectory:
+    """The baseline: the coarse strokes written directly with the tool (poses_along), at the
+    points the env writes from, so that a policy's zero action gives exactly this."""
     t = get_tool(tool)
     w = strokes.canvas.width_px
     step = step_px if step_px is not None else 4.0 * w / 256
-    poses = tuple(
-        poses_along(t, sample_stroke(st, step), w) for st in strokes.strokes if st.segments
-    )
+    poses = tuple(poses_along(t, xyw, w) for xyw in stroke_samples(strokes, step, extend))
     return Trajectory(
         canvas=strokes.canvas,
         tool=Tool(tool, t.params()),

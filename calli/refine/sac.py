@@ -13,11 +13,11 @@ authors' code used τ = 0.005 and a learnt α; we do the same, with the standard
 
 The recipe starts from the coarse strokes themselves. The untrained policy is the zero action
 (the mean layer is zeroed) with a small, state-independent σ = 0.2, warm-up collects with that
-policy rather than uniform actions, α starts at e^-3, and for the first 4000 gradient steps only
+policy rather than uniform actions, α starts at e^-3, and for the first 1000 gradient steps only
 the critics learn. Without that, the actor follows an untrained critic's action gradient, which
 is noise: in our runs the deterministic policy's held-out IoU fell from 0.882 to 0.844 within
 20k steps and took 100k steps to climb back. The shipped policies are the best of the
-deterministic evaluations, every 20k steps, on 600 strokes of 50 held-out glyphs.
+deterministic evaluations, every 15k steps, on 600 strokes of 50 held-out glyphs.
 
 Files: the actor, both critics and log α go into one safetensors file (no pickles), with a
 JSON card beside it that holds everything needed to rebuild the networks and the env.
@@ -65,8 +65,9 @@ class SACSettings:
     """Starting log α when it is learnt."""
     target_entropy_per_dim: float = -1.0
     """Target entropy per action dimension for the learnt α (−|a| in total by default)."""
-    batch_size: int = 1024
-    """Gradient batch size (paper: 2^10)."""
+    batch_size: int = 256
+    """Gradient batch size (the paper's 2^10 costs 4× a step; a short run gains more from
+    more steps)."""
     buffer_size: int = 2**20
     """Replay buffer size (paper: 2^20)."""
     n_envs: int = 8
@@ -75,11 +76,11 @@ class SACSettings:
     """Random-action steps collected before learning."""
     collect_steps: int = 64
     """Env steps collected between two rounds of gradient updates."""
-    updates_per_step: float = 0.25
+    updates_per_step: float = 1.0
     """Gradient steps per collected env step (the authors' 2 is unaffordable on a CPU core)."""
     total_steps: int = 2_000_000
     """Env steps to train for (a ``max_minutes`` limit may stop earlier)."""
-    eval_every: int = 20_000
+    eval_every: int = 15_000
     """Env steps between deterministic evaluations (and checkpoints)."""
     eval_strokes: int = 600
     """Strokes in the fixed evaluation set."""
@@ -87,13 +88,16 @@ class SACSettings:
     """Glyphs kept out of training for evaluation (when there are at least 4× as many)."""
     max_offset: float = 0.025
     """Largest offset of the tool from P_i, as a fraction of the canvas width."""
+    size_offset: float = 0.01
+    """Largest change of the tool's size from the coarse stroke's, as a fraction of the canvas
+    width (brush and fude; the marker's size is fixed)."""
     step_frac: float = 4.0 / 256
     """Spacing of the points P_i, as a fraction of the canvas width (4 px at 256)."""
-    extend: int = 1
-    """Points extrapolated past each end of a coarse stroke."""
+    extend: int = 0
+    """Points extrapolated past each end of a coarse stroke (fitted strokes reach the ends)."""
     dense_iou: bool = True
     """Pay 80·IoU as per-step increments (same undiscounted sum) rather than at the end."""
-    scope: str = "territory"
+    scope: str = "glyph"
     """What the IoU reward measures: the stroke's "territory", or the whole "glyph" in the
     stroke's window with the other strokes written by the zero action (see calli.refine.env)."""
     zero_init_mean: bool = True
@@ -103,7 +107,7 @@ class SACSettings:
     """With ``zero_init_mean``: start the actor's σ head at this log σ (state-independent), and
     warm up with that policy instead of uniform actions, so that exploration starts near the
     coarse points rather than all over the action box."""
-    actor_delay: int = 4000
+    actor_delay: int = 1000
     """Gradient steps at the start in which only the critics (and α) learn. An untrained
     critic's action gradient is noise, and following it drags a good initial policy (see
     ``zero_init_mean``) far from the coarse points before the critic knows better."""
@@ -115,6 +119,7 @@ class SACSettings:
     def env_config(self) -> dict:
         return {
             "max_offset": self.max_offset,
+            "size_offset": self.size_offset,
             "extend": self.extend,
             "dense_iou": self.dense_iou,
             "scope": self.scope,
@@ -302,7 +307,9 @@ def train_policy(
 
     if not state["history"]:
         zero = evaluate(lambda o: np.zeros(action_dim(tool), np.float32), eval_env, pairs)
-        state["history"].append({"env_steps": 0, "zero_action": zero, **score()})
+        # Saved like any evaluation, so that the shipped policy is never worse than the start.
+        start = {"env_steps": 0, "zero_action": zero, **score()}
+        _save_all(algo, tool, settings, state, info, out, time.monotonic() - t_start, start)
     # Warm-up: random actions (after a resume, the fresh buffer is refilled the same way).
     warm = settings.warmup_steps if init is None or state["env_steps"] else settings.batch_size
     with policy_within_training_step(algo.policy):
