@@ -8,9 +8,10 @@ The string form is ``METHOD[+fit][+ORDER][+SCRIPT][:WEIGHTS]``:
 * ``model+fit+rules`` — the same strokes, put in the writing rules' order;
 * ``model+fit:path/to/weights.safetensors`` — another model's weights;
 * ``reference+fit`` — a known character's reference strokes (hanzi-writer-data) registered onto
-  the glyph, in the reference's count and order (falls back to ``skeleton+fit``);
-* ``skeleton+fit+learned`` (the default) — the skeleton's strokes re-ordered by the learned pairwise order
-  (:mod:`calli.decompose.learned`, trained on hanzi-writer-data; ``:WEIGHTS`` names its file);
+  the glyph, in the reference's count and order (falls back to the default);
+* ``skeleton+fit+learned`` (the default) — the skeleton's strokes re-ordered by the learned
+  pairwise order (:mod:`calli.decompose.learned`, trained on hanzi-writer-data; ``:WEIGHTS``
+  names its file);
 * ``learned+fit`` — the skeleton's pieces joined and cut by learned decisions, in the learned
   order (:mod:`calli.decompose.learned_seg`, trained on hanzi-writer-data); ``learned+fit+rules``
   keeps the learned strokes in the rules' order;
