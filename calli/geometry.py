@@ -59,6 +59,18 @@ def _sample_segments(a: np.ndarray, step: np.ndarray, opens: np.ndarray) -> np.n
     return np.column_stack([xy, w])
 
 
+def sample_straight(pts: np.ndarray, width: float, step_px: float = 1.0) -> np.ndarray:
+    """What :func:`sample_stroke` gives for a polyline (M ≥ 2, 2) drawn as straight segments
+    of one full width (each segment's control point at its middle), without building them."""
+    p = np.asarray(pts, dtype=float)[:, :2]
+    a, b = p[:-1], p[1:]
+    w = np.full((len(a), 1), float(width))
+    seg = np.hstack([a, (a + b) / 2, b, w, w])
+    opens = np.zeros(len(seg), bool)
+    opens[0] = True
+    return _sample_segments(seg, np.full(len(seg), float(step_px)), opens)
+
+
 def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     """Points along a stroke about ``step_px`` apart: (M, 3) of x, y, full width (px).
 

@@ -117,3 +117,18 @@ def test_poses_along_caps_radius():
     poses = poses_along(Brush(), xyw, 256)
     assert poses.shape == (10, 4)
     assert (poses[:, 2] <= Brush().r_max * 256 + 1e-9).all()
+
+
+def test_sample_straight_is_sample_stroke_of_its_segments():
+    from calli.formats import Segment, Stroke
+
+    rng = np.random.default_rng(3)
+    pts = np.cumsum(rng.normal(0, 3, (9, 2)), axis=0) + 50
+    mids = (pts[:-1] + pts[1:]) / 2
+    stroke = Stroke(
+        tuple(
+            Segment(tuple(a), tuple(m), tuple(b), 4.5, 4.5)
+            for a, m, b in zip(pts[:-1], mids, pts[1:], strict=True)
+        )
+    )
+    assert np.array_equal(G.sample_straight(pts, 4.5), G.sample_stroke(stroke, 1.0))

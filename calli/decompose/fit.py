@@ -69,12 +69,14 @@ _B = np.stack([(1 - _T) ** 2, 2 * (1 - _T) * _T, _T**2])  # (3, S) Bézier weigh
 
 
 def snap_to_axis(
-    strokes: Sequence[Stroke], mask: np.ndarray, dt: np.ndarray
+    strokes: Sequence[Stroke | np.ndarray], mask: np.ndarray, dt: np.ndarray
 ) -> list[Stroke | None]:
     """Each stroke moved onto the glyph's medial axis and refitted; None for one that misses
     the ink. The refits are one call (:func:`calli.decompose.polyline.fit_polylines`).
 
-    ``mask`` (H, W) bool ink, ``dt`` its Euclidean distance transform (px).
+    A stroke may also come as its samples 1 px apart, (N, 3) x, y, width, as
+    :func:`calli.geometry.sample_stroke` gives them. ``mask`` (H, W) bool ink, ``dt`` its
+    Euclidean distance transform (px).
     """
     from calli.decompose.polyline import fit_polylines
 
@@ -83,13 +85,13 @@ def snap_to_axis(
     return [None if q is None else translate(next(fitted), 0.5, 0.5) for q in lines]
 
 
-def _axis_line(stroke: Stroke, mask: np.ndarray, dt: np.ndarray) -> np.ndarray | None:
+def _axis_line(stroke: Stroke | np.ndarray, mask: np.ndarray, dt: np.ndarray) -> np.ndarray | None:
     """The polyline (pixel indices) of :func:`snap_to_axis` before its fit, or None."""
     from scipy.ndimage import map_coordinates, uniform_filter1d
 
     from calli.decompose.polyline import extend_to_edge
 
-    xyw = sample_stroke(stroke, step_px=1.0)
+    xyw = sample_stroke(stroke, step_px=1.0) if isinstance(stroke, Stroke) else stroke
     pts = xyw[:, :2].astype(float) - 0.5  # pixel indices, as the skeleton code works
     if len(pts) < 2:
         return None

@@ -394,9 +394,13 @@ def register(mask: np.ndarray, ref) -> Registration:
 # --------------------------------------------------------------------------- strokes
 
 
-def _straight(poly: np.ndarray, width_px: float) -> Stroke:
-    """A registered polyline as straight pieces of one width."""
-    pts = poly if len(poly) > 1 else np.vstack([poly, poly + [0.5, 0.0]])
+def _two_points(poly: np.ndarray) -> np.ndarray:
+    """A registered polyline, a lone point made a half-pixel line."""
+    return poly if len(poly) > 1 else np.vstack([poly, poly + [0.5, 0.0]])
+
+
+def _straight(pts: np.ndarray, width_px: float) -> Stroke:
+    """A registered polyline (of two points or more) as straight pieces of one width."""
     return Stroke(
         tuple(
             Segment(tuple(a), tuple((a + b) / 2), tuple(b), width_px, width_px)
@@ -420,7 +424,7 @@ def confidence(strokes: Strokes, mask: np.ndarray, residual_px: float) -> Confid
     for st in strokes.strokes:
         xyw = sample_stroke(st, 1.0)
         one[:] = 0
-        for x, y, wd in xyw:
+        for x, y, wd in zip(*xyw[:, :3].T.tolist(), strict=True):
             cv2.circle(one, (int(x), int(y)), round(wd / 2 + 1), 1, -1)
         drawn += one
         r = np.clip(xyw[:, 1].astype(int), 0, h - 1)
@@ -438,9 +442,15 @@ def decompose_reference(prep, ref, fit: bool = True) -> tuple[Strokes, Confidenc
     from calli.decompose.fit import snap_to_axis
 
     # onto the medial axis and fitted; straight pieces where the snap finds no ink under one
-    first = [_straight(p, wd) for p, wd in zip(reg.polylines, reg.widths_px, strict=True)]
-    snapped = snap_to_axis(first, reg.axis.mask, reg.axis.dt)
-    strokes = tuple(s if s is not None else f for s, f in zip(snapped, first, strict=True))
+    from calli.geometry import sample_straight
+
+    pieces = [_two_points(p) for p in reg.polylines]
+    samples = [sample_straight(p, wd) for p, wd in zip(pieces, reg.widths_px, strict=True)]
+    snapped = snap_to_axis(samples, reg.axis.mask, reg.axis.dt)
+    strokes = tuple(
+        s if s is not None else _straight(p, wd)
+        for s, p, wd in zip(snapped, pieces, reg.widths_px, strict=True)
+    )
     work = Strokes(Canvas(w, h), strokes)
     if fit:
         from calli.decompose.fit import fit_strokes
