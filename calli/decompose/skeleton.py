@@ -34,9 +34,8 @@ Pipeline (all in the square working canvas of :mod:`calli.decompose.preprocess`)
 
 The thresholds in capitals were tuned on the kaiti200 benchmark, the set this baseline is
 measured on: acceptable for a baseline, and said here so nobody mistakes it for held-out
-numbers. Speed, measured on kaiti200 (CPU time, one core of a shared 2-core machine): 34 ms per
-256² glyph on average, 20 ms for 1–5 strokes, 46 ms for 20 or more; about 5 ms of it is the
-glyph PNG that the output embeds.
+numbers. Speed on kaiti200, in process on one core of a shared 2-core machine: 36–64 ms a
+256² glyph with the shared finish (docs/performance.md), most of it Python over small arrays.
 """
 
 from __future__ import annotations
