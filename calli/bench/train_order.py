@@ -14,7 +14,6 @@ the examples cache and the last checkpoint.
 
 from __future__ import annotations
 
-import itertools
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -133,67 +132,21 @@ def examples(cfg: OrderConfig, log=print) -> dict[str, np.ndarray]:
 def train(cfg: OrderConfig, out_dir: Path, resume: bool = True, log=print) -> Path:
     """Build (or reuse) the examples, train, write ``out_dir/<WEIGHTS_NAME>.{safetensors,json}``."""
     import torch
-    from safetensors.numpy import load_file, save_file
+    from safetensors.numpy import save_file
 
+    from calli.bench.mlp import cached_examples, fit_mlp
     from calli.io import write_atomic
 
     torch.set_num_threads(1)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    cache = out_dir / "examples.safetensors"
-    if resume and cache.is_file():
-        data = load_file(str(cache))
-        log(f"examples from {cache}")
-    else:
-        data = examples(cfg, log)
-        save_file(data, str(cache))
+    data = cached_examples(out_dir, resume, lambda: examples(cfg, log), log)
     x, y, glyph = data["x"], data["y"], data["glyph"]
     n_glyphs, n_exact, t_data = data["stats"].tolist()
     rng = np.random.default_rng(cfg.seed)
     ids = np.unique(glyph)
     held = set(rng.choice(ids, size=max(1, len(ids) // 10), replace=False).tolist())
     val = np.array([g in held for g in glyph])
-    mean, scale = x[~val].mean(0), x[~val].std(0) + 1e-6
-    torch.manual_seed(cfg.seed)
-    dims = [x.shape[1]] + [cfg.hidden] * cfg.layers + [1]
-    mods: list = []
-    for a, b in itertools.pairwise(dims):
-        mods += [torch.nn.Linear(a, b), torch.nn.ReLU()]
-    net = torch.nn.Sequential(*mods[:-1])
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    ckpt = out_dir / "checkpoint.pt"
-    start = 0
-    if resume and ckpt.is_file():
-        state = torch.load(ckpt)
-        net.load_state_dict(state["net"])
-        opt.load_state_dict(state["opt"])
-        start = state["epoch"]
-        log(f"resumed at epoch {start}")
-    xt = torch.from_numpy((x - mean) / scale)
-    yt = torch.from_numpy(y)
-    tr = np.nonzero(~val)[0]
     t0 = time.time()
-    for epoch in range(start, cfg.epochs):
-        net.train()
-        perm = rng.permutation(tr)
-        total = 0.0
-        for k in range(0, len(perm), cfg.batch):
-            idx = torch.from_numpy(perm[k : k + cfg.batch])
-            logit = net(xt[idx])[:, 0]
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(logit, yt[idx])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        with torch.no_grad():
-            v = torch.from_numpy(np.nonzero(val)[0])
-            acc = float(((net(xt[v])[:, 0] > 0).float() == yt[v]).float().mean())
-        log(f"epoch {epoch + 1}: loss {total / len(tr):.4f}, held-out pair accuracy {acc:.4f}")
-        torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1}, ckpt)
-    arrays = {"mean": mean.astype(np.float64), "scale": scale.astype(np.float64)}
-    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
-    for k, lin in enumerate(linears):
-        arrays[f"w{k}"] = lin.weight.detach().numpy().astype(np.float64)
-        arrays[f"b{k}"] = lin.bias.detach().numpy().astype(np.float64)
+    arrays, dims, _ = fit_mlp(x, y, val, cfg, rng, out_dir / "checkpoint.pt", resume, log, "order")
     # The antisymmetric score's accuracy on the held-out glyphs' pairs (what decoding uses).
     anti = _antisymmetric_accuracy(arrays, x, y, glyph, data["pair"], val)
     from calli.decompose.learned import WEIGHTS_NAME

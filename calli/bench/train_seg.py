@@ -10,7 +10,6 @@ checkpointed, so ``resume`` continues a stopped run.
 
 from __future__ import annotations
 
-import itertools
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -74,44 +73,12 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
 
 def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, dict]:
     """An MLP (logistic loss) on 90 % of the rows; its arrays and held-out scores."""
-    import torch
+    from calli.bench.mlp import fit_mlp as fit
 
     rng = np.random.default_rng(cfg.seed)
     val = rng.random(len(y)) < 0.1
-    mean, scale = x[~val].mean(0), x[~val].std(0) + 1e-6
-    torch.manual_seed(cfg.seed)
-    dims = [x.shape[1]] + [cfg.hidden] * cfg.layers + [1]
-    mods: list = []
-    for a, b in itertools.pairwise(dims):
-        mods += [torch.nn.Linear(a, b), torch.nn.ReLU()]
-    net = torch.nn.Sequential(*mods[:-1])
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    start = 0
-    if resume and ckpt.is_file():
-        state = torch.load(ckpt)
-        net.load_state_dict(state["net"])
-        opt.load_state_dict(state["opt"])
-        start = state["epoch"]
-    xt, yt = torch.from_numpy((x - mean) / scale), torch.from_numpy(y)
-    tr, va = np.nonzero(~val)[0], torch.from_numpy(np.nonzero(val)[0])
-    acc = float("nan")
-    for epoch in range(start, cfg.epochs):
-        perm = rng.permutation(tr)
-        for k in range(0, len(perm), cfg.batch):
-            idx = torch.from_numpy(perm[k : k + cfg.batch])
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(xt[idx])[:, 0], yt[idx])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        with torch.no_grad():
-            acc = float(((net(xt[va])[:, 0] > 0).float() == yt[va]).float().mean())
-        if (epoch + 1) % 5 == 0:
-            log(f"{name} epoch {epoch + 1}: held-out accuracy {acc:.4f}")
-        torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1}, ckpt)
-    arrays = {f"{name}.mean": mean.astype(np.float64), f"{name}.scale": scale.astype(np.float64)}
-    for k, lin in enumerate(m for m in net if isinstance(m, torch.nn.Linear)):
-        arrays[f"{name}.w{k}"] = lin.weight.detach().numpy().astype(np.float64)
-        arrays[f"{name}.b{k}"] = lin.bias.detach().numpy().astype(np.float64)
+    plain, dims, acc = fit(x, y, val, cfg, rng, ckpt, resume, log, name, log_every=5)
+    arrays = {f"{name}.{k}": v for k, v in plain.items()}
     # The rules' own decision is a feature: how often they already agree with the labels.
     rule_col = 11  # the rules' decision, in both feature sets
     rule_acc = float(np.mean((x[val, rule_col] > 0.5) == (y[val] > 0.5)))
@@ -121,18 +88,13 @@ def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, 
 
 def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path:
     import torch
-    from safetensors.numpy import load_file, save_file
+    from safetensors.numpy import save_file
 
+    from calli.bench.mlp import cached_examples
     from calli.io import write_atomic
 
     torch.set_num_threads(1)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    cache = out_dir / "examples.safetensors"
-    if resume and cache.is_file():
-        data = load_file(str(cache))
-    else:
-        data = examples(cfg, log)
-        save_file(data, str(cache))
+    data = cached_examples(out_dir, resume, lambda: examples(cfg, log), log)
     t0 = time.time()
     arrays, info = {}, {}
     for name in ("junction", "corner"):
