@@ -149,33 +149,6 @@ def retrace_edges(g, max_len: float) -> int:
     return n
 
 
-def _pair_all(g, dt, max_turn: float | None) -> dict:
-    """Half-edge → half-edge at every node; all branches when ``max_turn`` is None."""
-    from calli.decompose.polyline import direction, radius_at
-    from calli.decompose.skeleton_graph import _away
-
-    link: dict = {}
-    for n, hes in enumerate(g.half_edges()):
-        if len(hes) == 2:
-            link[hes[0]], link[hes[1]] = hes[1], hes[0]
-            continue
-        if len(hes) < 3:
-            continue
-        r = max(radius_at(dt, g.centre[n]), 1.0)
-        dirs = [direction(_away(g, he), r) for he in hes]
-        cands = sorted(
-            (math.degrees(math.acos(float(np.clip(-dirs[i] @ dirs[j], -1, 1)))), i, j)
-            for i in range(len(hes))
-            for j in range(i + 1, len(hes))
-        )
-        used: set[int] = set()
-        for turn, i, j in cands:
-            if (max_turn is None or turn <= max_turn) and i not in used and j not in used:
-                used |= {i, j}
-                link[hes[i]], link[hes[j]] = hes[j], hes[i]
-    return link
-
-
 def splice_rings(
     paths: list[tuple[np.ndarray, bool]], tol: float = 1.5
 ) -> list[tuple[np.ndarray, bool]]:
@@ -249,34 +222,19 @@ def _by_x(out: list[int], boxes, x: float) -> int:
 
 def decompose_pen(mask: np.ndarray, script: str = "latin") -> tuple[Stroke, ...]:
     """Ordered strokes of a boolean ink mask read as a pen's path (see the module)."""
-    from skimage.morphology import skeletonize
-
     from calli.decompose.polyline import extend_to_edge, fit_polylines, radius_at
-    from calli.decompose.skeleton import blobs
-    from calli.decompose.skeleton_graph import (
-        MAX_TURN_DEG,
-        chains,
-        clean_mask,
-        merge_junctions,
-        pixel_graph,
-        prune_spurs,
-    )
-    from calli.geometry import ink_distance, translate
+    from calli.decompose.skeleton import skeleton_graph_of
+    from calli.decompose.skeleton_graph import MAX_TURN_DEG, chains, pair_branches
+    from calli.geometry import translate
 
-    m = clean_mask(mask)
-    if not m.any():
+    traced = skeleton_graph_of(mask)
+    if traced is None:
         return ()
-    dt = ink_distance(m)
-    polys, m_rest = blobs(m, dt)
-    skel = skeletonize(m_rest)
-    g = pixel_graph(skel)
-    prune_spurs(g, dt)
-    merge_junctions(g, dt)
-    prune_spurs(g, dt)
+    m, dt, polys, _, g = traced
     if script == "latin":
         ys = np.nonzero(m.any(axis=1))[0]
         retrace_edges(g, RETRACE_SHARE * float(ys[-1] - ys[0] + 1))
-    link = _pair_all(g, dt, None if script == "latin" else MAX_TURN_DEG)
+    link = pair_branches(g, dt, None if script == "latin" else MAX_TURN_DEG)
     paths = chains(g, link)
     if script == "latin":
         paths = splice_rings(paths)

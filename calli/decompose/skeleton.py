@@ -166,6 +166,24 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     return polys, rest
 
 
+def skeleton_graph_of(mask: np.ndarray):
+    """Steps 1–3 of the module: the cleaned mask, its distance transform, the dots' strokes, the
+    skeleton and its pruned pixel graph; None when nothing is left of the ink."""
+    from skimage.morphology import skeletonize
+
+    m = clean_mask(mask)
+    if not m.any():
+        return None
+    dt = ink_distance(m)
+    polys, m_rest = blobs(m, dt)
+    skel = skeletonize(m_rest)
+    g = pixel_graph(skel)
+    prune_spurs(g, dt)
+    merge_junctions(g, dt)
+    prune_spurs(g, dt)
+    return m, dt, polys, skel, g
+
+
 def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stroke, ...]:
     """Ordered strokes of a boolean ink mask, in its continuous px (pixel (i, j) has its
     centre at (j + 0.5, i + 0.5), as calli's renderer draws).
@@ -174,18 +192,10 @@ def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stro
     rules, :func:`pair_branches` and :func:`split_by_grammar`); :mod:`calli.decompose.learned_seg`
     passes learned ones."""
     pair, split = pair or pair_branches, split or split_by_grammar
-    from skimage.morphology import skeletonize
-
-    m = clean_mask(mask)
-    if not m.any():
+    traced = skeleton_graph_of(mask)
+    if traced is None:
         return ()
-    dt = ink_distance(m)
-    polys, m_rest = blobs(m, dt)
-    skel = skeletonize(m_rest)
-    g = pixel_graph(skel)
-    prune_spurs(g, dt)
-    merge_junctions(g, dt)
-    prune_spurs(g, dt)
+    m, dt, polys, skel, g = traced
     link = pair(g, dt)
     r_med = float(np.median(dt[skel])) if skel.any() else 1.0
     eps, min_piece = max(2.0, 0.5 * r_med), max(8.0, 2.0 * r_med)

@@ -237,8 +237,9 @@ def _away(g: _Graph, he: tuple[int, int]) -> np.ndarray:
     return e.pts if he[1] == 0 else e.pts[::-1]
 
 
-def pair_branches(g: _Graph, dt: np.ndarray) -> dict:
-    """Half-edge → half-edge it continues into, at every node."""
+def pair_branches(g: _Graph, dt: np.ndarray, max_turn: float | None = MAX_TURN_DEG) -> dict:
+    """Half-edge → half-edge it continues into, at every node: pairs by the smallest turn, up
+    to ``max_turn`` degrees (None: every branch is paired, as a pen's path is)."""
     link: dict = {}
     for n, hes in enumerate(g.half_edges()):
         if len(hes) == 2:
@@ -256,7 +257,7 @@ def pair_branches(g: _Graph, dt: np.ndarray) -> dict:
                 cands.append((turn, i, j))
         used: set[int] = set()
         for turn, i, j in sorted(cands):
-            if turn <= MAX_TURN_DEG and i not in used and j not in used:
+            if (max_turn is None or turn <= max_turn) and i not in used and j not in used:
                 used |= {i, j}
                 link[hes[i]], link[hes[j]] = hes[j], hes[i]
     return link
