@@ -180,7 +180,7 @@ def train(cfg: OrderConfig, out_dir: Path, resume: bool = True, log=print) -> Pa
 
 def _antisymmetric_accuracy(w, x, y, glyph, pair, val) -> float:
     """Accuracy of f(a, b) − f(b, a) > 0 over the held-out rows whose reverse row exists."""
-    from calli.decompose.learned import _mlp
+    from calli.decompose.learned import mlp
 
     rows = np.nonzero(val)[0]
     where = {(int(glyph[k]), int(pair[k, 0]), int(pair[k, 1])): k for k in rows}
@@ -189,5 +189,5 @@ def _antisymmetric_accuracy(w, x, y, glyph, pair, val) -> float:
     if not both:
         return float("nan")
     a, b = np.array(both).T
-    f = _mlp(x.astype(np.float64), w)
+    f = mlp(x.astype(np.float64), w)
     return float(np.mean(((f[a] - f[b]) > 0) == (y[a] > 0.5)))

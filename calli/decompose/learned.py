@@ -105,13 +105,15 @@ def pair_features(f: np.ndarray, lines: list[np.ndarray], size: float):
     return ii, jj, np.hstack([a, b, extra])
 
 
-def _mlp(x: np.ndarray, w: dict[str, np.ndarray]) -> np.ndarray:
-    d = len(w["mean"])  # weights trained on fewer columns use the first ones
-    h = (x[:, :d] - w["mean"]) / w["scale"]
+def mlp(x: np.ndarray, w: dict[str, np.ndarray], prefix: str = "") -> np.ndarray:
+    """The logit of an MLP exported by :func:`calli.bench.mlp.fit_mlp` (arrays ``mean``,
+    ``scale``, ``w0``, ``b0``, …, each name after ``prefix``), in NumPy."""
+    mean, scale = w[f"{prefix}mean"], w[f"{prefix}scale"]
+    h = (x[:, : len(mean)] - mean) / scale  # weights trained on fewer columns use the first ones
     k = 0
-    while f"w{k}" in w:
-        h = h @ w[f"w{k}"].T + w[f"b{k}"]
-        if f"w{k + 1}" in w:
+    while f"{prefix}w{k}" in w:
+        h = h @ w[f"{prefix}w{k}"].T + w[f"{prefix}b{k}"]
+        if f"{prefix}w{k + 1}" in w:
             h = np.maximum(h, 0.0)
         k += 1
     return h[:, 0]
@@ -125,7 +127,7 @@ def pair_logits(w: dict[str, np.ndarray], lines: list[np.ndarray], size: float) 
         return s
     ii, jj, x = pair_features(stroke_features(lines, size), lines, size)
     raw = np.zeros((n, n))
-    raw[ii, jj] = _mlp(x, w)
+    raw[ii, jj] = mlp(x, w)
     s = raw - raw.T
     return s
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from calli.decompose.learned import mlp
 from calli.errors import InputError
 
 WEIGHTS_NAME = "seg-v1"
@@ -174,17 +175,6 @@ def corner_candidates(pts, eps, min_piece):
 # --------------------------------------------------------------------------- model
 
 
-def _mlp(x: np.ndarray, w: dict[str, np.ndarray], prefix: str) -> np.ndarray:
-    h = (x - w[f"{prefix}.mean"]) / w[f"{prefix}.scale"]
-    k = 0
-    while f"{prefix}.w{k}" in w:
-        h = h @ w[f"{prefix}.w{k}"].T + w[f"{prefix}.b{k}"]
-        if f"{prefix}.w{k + 1}" in w:
-            h = np.maximum(h, 0.0)
-        k += 1
-    return h[:, 0]
-
-
 def weights_path(name: str = WEIGHTS_NAME) -> Path:
     from calli.resources import weights_dir
 
@@ -217,7 +207,7 @@ def learned_pair(w):
             x = np.array(
                 [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
             )
-            p = _mlp(x, w, "junction")
+            p = mlp(x, w, "junction.")
             used: set[int] = set()
             # The rules' pairs stand unless the model is sure they are wrong …
             for s, (i, j) in zip(p, cand, strict=True):
@@ -257,7 +247,7 @@ def learned_split(w):
         x = np.array(
             [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
         )
-        p = _mlp(x, w, "corner")
+        p = mlp(x, w, "corner.")
         rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
         keep = [(s > -SURE) if r else (s > SURE) for s, r in zip(p, rule, strict=True)]
         cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
