@@ -433,6 +433,17 @@ def check(committed: Path, log=print) -> list[str]:
         return compare(Path(tmp), committed)
 
 
+def check_set(build_fn, set_name: str, committed: Path, log=print) -> list[str]:
+    """Rebuild a data root holding one set (``build_fn(out, log=)``) in a temporary folder; the
+    lines of that set's SHA256SUMS that differ from the committed ones."""
+    with tempfile.TemporaryDirectory(prefix=f"calli-{set_name}-") as tmp:
+        build_fn(Path(tmp), log=log)
+        a = (Path(tmp) / "bench" / set_name / "SHA256SUMS").read_text().splitlines()
+        path = committed / "bench" / set_name / "SHA256SUMS"
+        b = path.read_text().splitlines() if path.is_file() else []
+        return sorted(set(a) ^ set(b))
+
+
 def run_builder(name: str, doc: str, build_fn, check_fn, argv: list[str] | None = None) -> int:
     """The command line every data builder shares: build into ``--out``, or ``--check`` that a
     rebuild in a temporary folder gives the committed files."""

@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import string
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -153,12 +152,9 @@ def build(out: Path, log=print) -> dict:
 
 def check(committed: Path, log=print) -> list[str]:
     """Rebuild into a temporary folder; the files whose SHA-256 differs from the committed."""
-    with tempfile.TemporaryDirectory(prefix="calli-latin-") as tmp:
-        build(Path(tmp), log=log)
-        a = (Path(tmp) / "bench" / SET_NAME / "SHA256SUMS").read_text().splitlines()
-        path = committed / "bench" / SET_NAME / "SHA256SUMS"
-        b = path.read_text().splitlines() if path.is_file() else []
-        return sorted(set(a) ^ set(b))
+    from calli.bench.build import check_set
+
+    return check_set(build, SET_NAME, committed, log)
 
 
 def main(argv: list[str] | None = None) -> int:
