@@ -1,13 +1,14 @@
 """Decompose speed in process, on one thread: ms/glyph of each method over the benchmark set.
 
-Usage: python scripts/decompose_speed.py [--n 200] [-m skeleton+fit -m skeleton ...] [--profile]
+Usage: python scripts/decompose_speed.py [--n 200] [-m SPEC ...] [--profile]
 
 Every glyph is decomposed by every method in turn (so a busy machine slows them alike), warm
 (each method runs once before the clock starts), through the same entry point as the CLI
-(:func:`calli.pipeline.decomposer`), with the image already decoded. ``skeleton+fit`` is the
-default method, ``skeleton`` is it with ``--no-fit``; ``model`` and ``model --no-fit`` need
-torch; ``reference+fit`` is given each glyph's character. ``--profile`` adds a cProfile of the
-default method: where the time goes.
+(:func:`calli.pipeline.decomposer`), with the image already decoded. A method is a spec string
+(:mod:`calli.decompose.spec`): ``skeleton+fit+learned`` is the default, ``skeleton+learned`` is
+it with ``--no-fit``, ``skeleton+fit`` and ``skeleton`` are the rules' order with and without
+the fit; ``model…`` specs need torch; ``reference+fit`` is given each glyph's character.
+``--profile`` adds a cProfile of the first method: where the time goes.
 """
 
 from __future__ import annotations
@@ -21,22 +22,16 @@ import argparse  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
-VARIANTS = {  # name → (method, fit)
-    "skeleton+fit": ("skeleton", True),
-    "skeleton": ("skeleton", False),
-    "model": ("model", True),
-    "model --no-fit": ("model", False),
-    "reference+fit": ("reference", True),  # the known-character mode: each glyph's character given
-}
+DEFAULT_RUN = ["skeleton+fit+learned", "skeleton+learned", "skeleton+fit", "skeleton"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=200, help="glyphs, spread over the set")
-    ap.add_argument("-m", "--method", action="append", choices=list(VARIANTS))
+    ap.add_argument("-m", "--method", action="append", help="a spec string (repeatable)")
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
-    names = args.method or ["skeleton+fit", "skeleton"]
+    names = args.method or DEFAULT_RUN
 
     import cv2
 
@@ -46,8 +41,8 @@ def main() -> None:
 
     glyphs = load_set()
     idx = [i * len(glyphs) // args.n for i in range(min(args.n, len(glyphs)))]
-    runs = {name: decomposer(VARIANTS[name][0], fit=VARIANTS[name][1]) for name in names}
-    if any(VARIANTS[n][0] == "model" for n in names):
+    runs = {name: decomposer(name) for name in names}
+    if any(name.startswith("model") for name in names):
         import torch
 
         torch.set_num_threads(1)
@@ -64,26 +59,33 @@ def main() -> None:
     print(f"{len(idx)} benchmark glyphs, in process, one thread (load {os.getloadavg()[0]:.1f})")
     # CPU ms: this process's CPU time; on a busy machine it is close to what an idle core
     # takes (time waiting for a core is not in it; slower caches still are)
-    print(f"{'method':16s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s} {'CPU ms':>7s}")
+    print(f"{'method':22s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s} {'CPU ms':>7s}")
     for name, ts in times.items():
         p90 = sorted(ts)[int(0.9 * (len(ts) - 1))]
         print(
-            f"{name:16s} {1e3 * statistics.mean(ts):9.1f} {1e3 * statistics.median(ts):7.1f} "
+            f"{name:22s} {1e3 * statistics.mean(ts):9.1f} {1e3 * statistics.median(ts):7.1f} "
             f"{1e3 * p90:7.1f} {1e3 * statistics.mean(cpu[name]):7.1f}"
         )
-    if "skeleton+fit" in times and "skeleton" in times:
-        fit = statistics.mean(times["skeleton+fit"]) - statistics.mean(times["skeleton"])
-        fit_cpu = statistics.mean(cpu["skeleton+fit"]) - statistics.mean(cpu["skeleton"])
-        print(f"the fit alone: {1e3 * fit:.1f} ms/glyph ({1e3 * fit_cpu:.1f} CPU ms)")
+    for with_fit, without in (
+        ("skeleton+fit+learned", "skeleton+learned"),
+        ("skeleton+fit", "skeleton"),
+    ):
+        if with_fit in times and without in times:
+            fit = statistics.mean(times[with_fit]) - statistics.mean(times[without])
+            fit_cpu = statistics.mean(cpu[with_fit]) - statistics.mean(cpu[without])
+            print(
+                f"the fit alone ({with_fit} − {without}): {1e3 * fit:.1f} ms/glyph "
+                f"({1e3 * fit_cpu:.1f} CPU ms)"
+            )
     if args.profile:
         import cProfile
         import pstats
 
-        run = decomposer("skeleton", fit=True)
+        run = runs[names[0]]
         prof = cProfile.Profile()
         prof.enable()
         for i in idx:
-            run(glyphs[i].image)
+            run(glyphs[i].image, char=glyphs[i].char)
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(15)
 

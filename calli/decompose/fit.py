@@ -17,8 +17,12 @@ unsupervised (the glyph image is the only input):
     :func:`calli.render.ink` draws, as a signed distance field with a sigmoid edge
     (``SIGMA_PX``), evaluated only in a band of ``BAND_PX`` around each segment's edge: pixels
     deeper inside any stroke are fixed at full ink, and pixels farther out have no gradient.
-    The band is recomputed every ``REFRESH`` iterations, which keeps the cost proportional to
-    the strokes' outline rather than their area.
+    The band is found once, at the start, wide enough for the edges' moves over ``ITERS``
+    steps (at most Σ lr ≈ 2.8 px), which keeps the cost proportional to the strokes' outline
+    rather than their area. (Until December 2026 a 3 px band was found again after 5 steps;
+    one 3.5 px band costs half as much and fits held-out training glyphs a hair better: mean
+    CD 0.676 → 0.673 px in AR PL KaitiM GB, 0.687 → 0.683 in AR PL UKai, IoU +0.0004, the
+    squared CD 1.5 % worse; docs/performance.md.)
 
 The optimisation is plain NumPy in float32 with its gradient written out (no torch: importing
 torch alone cost a one-glyph call ~1 s). Between two refreshes each band pixel is tied to one
@@ -51,8 +55,8 @@ ITERS = 8  # Adam steps
 LR_PX = 0.5  # Adam's step size at the start, px
 LR_END = 0.2  # ... and at the last iteration (linear in between)
 SIGMA_PX = 0.7  # edge softness of the soft rendering, px
-BAND_PX = 3.0  # the band around each edge where pixels are evaluated, px
-REFRESH = 5  # iterations between recomputing the band
+BAND_PX = 3.5  # the band around each edge where pixels are evaluated, px
+REFRESH = ITERS  # iterations between finding the band again: once is enough
 SAMPLES = 5  # points per segment in the soft rendering (the polyline it sweeps)
 PULL = 0.0025  # weight of the pull toward the starting points
 SNAP_REACH = 1.5  # snap: search the normal this many half-widths (at least 3 px) each way
@@ -193,25 +197,32 @@ def signed_distance(
     per_piece = np.stack(
         [a[..., 0], a[..., 1], ab[..., 0], ab[..., 1], inv, rs[:, :-1], rs[:, 1:] - rs[:, :-1]]
     ).astype(pts.dtype)  # (7, N, S-1)
-    ax, ay, abx, aby, iv, ra, dr = np.repeat(per_piece, counts, axis=1)  # 7 × (M, S-1)
-    apx = (x + 0.5).astype(pts.dtype)[:, None] - ax
-    apy = (y + 0.5).astype(pts.dtype)[:, None] - ay
-    u = apx * abx  # in place from here: the arrays are the refresh's largest
-    u += apy * aby
-    u *= iv
-    np.clip(u, 0, 1, out=u)
-    apx -= u * abx
-    apy -= u * aby
-    apx *= apx
-    apy *= apy
-    apx += apy
-    apx += 1e-8
-    dist = np.sqrt(apx, out=apx)
-    u *= dr
-    u += ra
-    u -= dist  # (M, S-1) radius − distance, per piece
-    piece = u.argmax(1)
-    return u[np.arange(len(u)), piece], piece
+    cx = (x + 0.5).astype(pts.dtype)
+    cy = (y + 0.5).astype(pts.dtype)
+    best = np.full(len(x), -np.inf, pts.dtype)
+    piece = np.zeros(len(x), np.intp)
+    for k in range(SAMPLES - 1):  # piece by piece: (M,) arrays stay in cache
+        ax, ay, abx, aby, iv, ra, dr = np.repeat(per_piece[:, :, k], counts, axis=1)  # 7 × (M,)
+        apx = cx - ax
+        apy = cy - ay
+        u = apx * abx  # in place from here
+        u += apy * aby
+        u *= iv
+        np.clip(u, 0, 1, out=u)
+        apx -= u * abx
+        apy -= u * aby
+        apx *= apx
+        apy *= apy
+        apx += apy
+        apx += 1e-8
+        dist = np.sqrt(apx, out=apx)
+        u *= dr
+        u += ra
+        u -= dist  # (M,) radius − distance to piece k
+        nearer = u > best  # strictly: the first of equal pieces wins, as argmax does
+        piece[nearer] = k
+        np.maximum(best, u, out=best)
+    return best, piece
 
 
 @dataclass(frozen=True)
@@ -293,11 +304,11 @@ def _loss_grad(
     loss = float((err * err).sum()) + band.const
     # d loss / d c = 2·err · ∏_{other pairs}(1 − c) = 2·err·free / (1 − c); 0 where capped
     g_c = (2 / size) * (err * free)[band.pixel] / (1 - c)
-    g_sd = np.where(cov > COV_MAX, 0, g_c * cov * (1 - cov) / SIGMA_PX)  # (M,)
+    g_sd = g_c * cov * (1 - cov) / SIGMA_PX * (cov <= COV_MAX)  # (M,); 0 where capped
     nx, ny = dx / dist, dy / dist
     # sd = ra + u·dr − |ap − u·ab|, u the projection clamped to the piece. Through u: the
     # radius term, and n·ab (zero in exact arithmetic, kept to round as autograd did)
-    g_t = np.where((t >= 0) & (t <= 1), g_sd * (dr + nx * abx + ny * aby), 0) / den
+    g_t = g_sd * (dr + nx * abx + ny * aby) * (u == t) / den  # 0 where the clamp holds u
     g_abx = g_sd * u * nx + g_t * (apx - 2 * t * abx)
     g_aby = g_sd * u * ny + g_t * (apy - 2 * t * aby)
     if (len2 < 1e-6).any():  # a degenerate piece: its length no longer enters the projection
@@ -310,12 +321,13 @@ def _loss_grad(
         return np.add.reduceat(v, band.starts)  # (Q,)
 
     gbx, gby, grb = per_piece(g_abx), per_piece(g_aby), per_piece(g_sd * u)
+    # a piece is listed once, so q and q + 1 are each without repeats: plain indexing adds
     g_pts = np.zeros_like(pts)
     g_rad = np.zeros_like(rad)
-    np.add.at(g_pts, q, -np.stack([per_piece(g_apx) + gbx, per_piece(g_apy) + gby], 1))
-    np.add.at(g_pts, q + 1, np.stack([gbx, gby], 1))
-    np.add.at(g_rad, q, per_piece(g_sd) - grb)
-    np.add.at(g_rad, q + 1, grb)
+    g_pts[q] = -np.stack([per_piece(g_apx) + gbx, per_piece(g_apy) + gby], 1)
+    g_pts[q + 1] += np.stack([gbx, gby], 1)
+    g_rad[q] = per_piece(g_sd) - grb
+    g_rad[q + 1] += grb
     return loss / size, g_pts, g_rad
 
 
@@ -350,14 +362,14 @@ def objective(
     loss, g_pts, g_rad = _loss_grad(pts, rad, band, size)
     g_pts = g_pts.reshape(-1, SAMPLES, 2)  # (N, S, 2)
     g_rad = g_rad.reshape(-1, SAMPLES)
-    b = a + 1
+    b = a + 1  # a segment's knots: a and b are each without repeats, so indexing adds
     g_knots = np.zeros_like(knots)
-    np.add.at(g_knots, a, np.einsum("s,nsd->nd", _B[0], g_pts))
-    np.add.at(g_knots, b, np.einsum("s,nsd->nd", _B[2], g_pts))
+    g_knots[a] = np.einsum("s,nsd->nd", _B[0], g_pts)
+    g_knots[b] += np.einsum("s,nsd->nd", _B[2], g_pts)
     g_ctrl = np.einsum("s,nsd->nd", _B[1], g_pts)
     g_radii = np.zeros_like(radii)  # the 0.5 px floor passes no gradient below it
-    np.add.at(g_radii, a, (g_rad * (1 - _T)).sum(1) * (radii[a] >= 0.5))
-    np.add.at(g_radii, b, (g_rad * _T).sum(1) * (radii[b] >= 0.5))
+    g_radii[a] = (g_rad * (1 - _T)).sum(1) * (radii[a] >= 0.5)
+    g_radii[b] += (g_rad * _T).sum(1) * (radii[b] >= 0.5)
     k0, c0 = start
     loss += PULL * (float(((knots - k0) ** 2).mean()) + float(((ctrl - c0) ** 2).mean()))
     g_knots += PULL * 2 * (knots - k0) / knots.size

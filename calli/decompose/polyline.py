@@ -117,13 +117,13 @@ def extend_to_edge(pts: np.ndarray, mask: np.ndarray, at_start: bool, r: float) 
     p = pts[::-1] if not at_start else pts
     d = direction(p, max(r, 1.0) * 0.5)  # points into the stroke
     h, w = mask.shape
-    q, step = p[0].copy(), 0
+    (qx, qy), (dx, dy), step = p[0].tolist(), d.tolist(), 0  # Python floats: a scalar loop
     while step < 2 * r + 2:
-        nxt = q - d
-        c, rr = round(nxt[0]), round(nxt[1])
+        qx, qy = qx - dx, qy - dy
+        c, rr = round(qx), round(qy)
         if not (0 <= c < w and 0 <= rr < h) or not mask[rr, c]:
             break
-        q, step = nxt, step + 1
+        step += 1
     if step == 0:
         return pts
     tip = p[0] - d * max(step - 1.0, 0.5)  # stay a pixel inside: the disc adds the rest
@@ -208,10 +208,13 @@ def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
         first = np.cumsum(hi - lo + 1) - (hi - lo + 1)
         worst = np.maximum.reduceat(bad, first)
         accept = (hi - lo <= 1) | ((worst <= 1.0) & (hi - lo <= _CHUNK))
-        done += [
-            (int(o), int(i), int(j), q)
-            for o, i, j, q in zip(owner[accept], lo[accept], hi[accept], p1[accept], strict=True)
-        ]
+        done += zip(
+            owner[accept].tolist(),
+            lo[accept].tolist(),
+            hi[accept].tolist(),
+            p1[accept].tolist(),
+            strict=True,
+        )
         # split the others at their worst interior point (the first of equals), or halve them
         inner = np.where((idx > lo[piece]) & (idx < hi[piece]), bad, -1.0)
         at = np.maximum.reduceat(inner, first)
@@ -227,10 +230,9 @@ def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
         )
     done.sort(key=lambda d: (d[0], d[1]))
     segs: dict[int, list[Segment]] = {}
+    xy, wl = pts.tolist(), widths.tolist()  # Python floats: one conversion, not one per number
     for o, i, j, q in done:
-        segs.setdefault(o, []).append(
-            Segment(tuple(pts[i]), tuple(q), tuple(pts[j]), float(widths[i]), float(widths[j]))
-        )
+        segs.setdefault(o, []).append(Segment(tuple(xy[i]), tuple(q), tuple(xy[j]), wl[i], wl[j]))
     for o, sg in segs.items():
         out[o] = Stroke(tuple(sg))
     return [s if s is not None else Stroke(()) for s in out]

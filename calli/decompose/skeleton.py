@@ -146,12 +146,13 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     The skeleton of a round blob is a star of spurs that says nothing; a component whose long
     axis (4·σ of its pixels) is at most ``BLOB_ELONGATION`` × its widest width is a dot.
     """
-    from scipy.ndimage import label
+    from scipy.ndimage import find_objects, label
 
-    lab, n = label(m, structure=np.ones((3, 3)))
+    lab, _ = label(m, structure=np.ones((3, 3)))
     polys, rest = [], m.copy()
-    for k in range(1, n + 1):
-        rr, cc = np.nonzero(lab == k) if n > 1 else np.nonzero(m)
+    for k, box in enumerate(find_objects(lab), start=1):
+        rr, cc = np.nonzero(lab[box] == k)  # the component's pixels, row by row, in its box
+        rr, cc = rr + box[0].start, cc + box[1].start
         r_max = float(dt[rr, cc].max())
         xy = np.column_stack([cc, rr]).astype(float)
         centre = xy.mean(axis=0)

@@ -61,13 +61,24 @@ def clean_mask(mask: np.ndarray) -> np.ndarray:
     """Fill pin holes, smooth the edge, drop specks; a thin drawing (the 3×3 median would
     erase over a tenth of it) keeps its edge as it is."""
     import cv2
-    from skimage.morphology import remove_small_holes, remove_small_objects
 
-    m = remove_small_holes(np.asarray(mask, bool), max_size=MIN_SPECK_PX)
+    m = ~_drop_small(~np.asarray(mask, bool), MIN_SPECK_PX, 4)  # holes: 4-connected background
     smooth = cv2.medianBlur(m.astype(np.uint8) * 255, 3) > 0
     if smooth.sum() >= 0.9 * m.sum():
         m = smooth
-    return remove_small_objects(m, max_size=MIN_SPECK_PX, connectivity=2)
+    return _drop_small(m, MIN_SPECK_PX, 8)
+
+
+def _drop_small(m: np.ndarray, max_px: int, connectivity: int) -> np.ndarray:
+    """``m`` without its connected components of at most ``max_px`` pixels."""
+    import cv2
+
+    _, lab, stats, _ = cv2.connectedComponentsWithStats(
+        m.astype(np.uint8), connectivity=connectivity
+    )
+    small = stats[:, cv2.CC_STAT_AREA] <= max_px
+    small[0] = False  # label 0 is what m is not
+    return m & ~small[lab]
 
 
 def pixel_graph(skel: np.ndarray) -> _Graph:
