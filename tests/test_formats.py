@@ -85,6 +85,18 @@ def test_a_bad_later_stroke_is_named(strokes_example):
     assert f"strokes[{n}].glyph: must be >= 0" in _bad(doc)
 
 
+def test_extra_keys_on_a_later_stroke_are_read_in_full(strokes_example):
+    # the schema allows more keys on a stroke or segment; what they hold is still checked
+    doc = _doc(strokes_example)
+    n = len(doc["strokes"]) - 1
+    doc["strokes"][n]["note"] = {"pressure": [0.5, math.inf]}
+    assert f"strokes[{n}].note.pressure[1]" in _bad(doc)
+    doc["strokes"][n]["note"] = {"pressure": [0.5, 0.7]}
+    doc["strokes"][n]["segments"][-1]["ink"] = "wet"
+    back = F.loads(json.dumps(doc), "x.json")
+    assert len(back.strokes) == len(doc["strokes"])
+
+
 def test_nan_coordinate_names_path(strokes_example):
     doc = _doc(strokes_example)
     doc["strokes"][1]["segments"][2]["p1"][0] = math.nan

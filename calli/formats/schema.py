@@ -106,6 +106,8 @@ def _non_finite(obj: Any, path: list) -> list | None:
 
 
 _SEGMENT_KEYS = ("p0", "p1", "p2", "w0", "w1")
+_SEGMENT_KEY_SET = frozenset(_SEGMENT_KEYS)
+_STROKE_KEYS = frozenset(("segments", "glyph"))
 
 
 @cache
@@ -130,19 +132,22 @@ def _segments_valid(doc: dict, version: int) -> bool:
     """Whether every segment of a strokes document passes the schema's segment rules, checked
     all at once with numpy: JSON Schema in Python costs ~50 µs a segment, and a glyph has
     hundreds. The strokes' own rules too (a non-empty segment list; a glyph index ≥ 0). False on
-    anything irregular, so that the schema itself then names the problem."""
+    anything irregular or extra (a key calli does not write), so that the schema itself then
+    reads the whole document and names the problem."""
     strokes = doc.get("strokes")
     if type(strokes) is not list:
         return False
     rows = []
     for st in strokes:
-        segs = st.get("segments") if type(st) is dict else None
+        if type(st) is not dict or not st.keys() <= _STROKE_KEYS:
+            return False  # anything more than calli writes: the schema reads all of it
+        segs = st.get("segments")
         if type(segs) is not list or not segs:
             return False
         if "glyph" in st and not (type(st["glyph"]) is int and st["glyph"] >= 0):
             return False
         for g in segs:
-            if type(g) is not dict or any(k not in g for k in _SEGMENT_KEYS):
+            if type(g) is not dict or g.keys() != _SEGMENT_KEY_SET:
                 return False
             row = (
                 [*g["p0"], *g["p1"], *g["p2"], g["w0"], g["w1"]]
@@ -181,13 +186,15 @@ def validate(doc: Any) -> tuple[str, int]:
             f"{fmt} v{version} was written by a newer calli; this calli {__version__} reads up to "
             f"v{CURRENT[fmt]}: upgrade calli"
         )
+    if fmt == STROKES and _segments_valid(doc, version):
+        # every segment has passed its rules (finite, in bounds) and the strokes hold nothing
+        # else: the rest of the checks need only the first stroke's first segment
+        doc = _one_segment_each(doc)
     bad = _non_finite(doc, [])
     if bad is not None:
         raise FormatError(
             "must be a finite number (NaN and infinity are not allowed)", json_path(bad)
         )
-    if fmt == STROKES and _segments_valid(doc, version):
-        doc = _one_segment_each(doc)  # every other segment has passed the same rules already
     errors = sorted(_validator(fmt, version).iter_errors(doc), key=lambda e: list(e.absolute_path))
     if errors:
         # The deepest error on the first bad path says the most.
