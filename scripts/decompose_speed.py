@@ -8,6 +8,9 @@ Every glyph is decomposed by every method in turn (so a busy machine slows them 
 (:mod:`calli.decompose.spec`): ``skeleton+fit+learned`` is the default, ``skeleton+learned`` is
 it with ``--no-fit``, ``skeleton+fit`` and ``skeleton`` are the rules' order with and without
 the fit; ``model…`` specs need torch; ``reference+fit`` is given each glyph's character.
+"in fit" is the time spent inside ``calli.decompose.fit.fit_strokes`` itself; "the fit alone"
+lines are the difference of a method with and without the fit (which also moves the cost of
+what runs after the fit on the fitted strokes: the order model, the coverage).
 ``--profile`` adds a cProfile of the first method: where the time goes.
 """
 
@@ -36,12 +39,24 @@ def main() -> None:
     import cv2
 
     cv2.setNumThreads(1)
+    import calli.decompose.fit as fit_module
     from calli.bench.groundtruth import load_set
     from calli.pipeline import decomposer
 
     glyphs = load_set()
     idx = [i * len(glyphs) // args.n for i in range(min(args.n, len(glyphs)))]
     runs = {name: decomposer(name) for name in names}
+    in_fit = [0.0]  # seconds inside fit_strokes, whichever method called it
+    fit_strokes = fit_module.fit_strokes
+
+    def timed_fit(*a, **k):
+        t = time.perf_counter()
+        try:
+            return fit_strokes(*a, **k)
+        finally:
+            in_fit[0] += time.perf_counter() - t
+
+    fit_module.fit_strokes = timed_fit  # the finish looks it up at each call
     if any(name.startswith("model") for name in names):
         import torch
 
@@ -50,21 +65,27 @@ def main() -> None:
         run(glyphs[idx[0]].image, char=glyphs[idx[0]].char)  # warm: imports, caches
     times: dict[str, list[float]] = {name: [] for name in names}
     cpu: dict[str, list[float]] = {name: [] for name in names}
+    fit_time: dict[str, float] = dict.fromkeys(names, 0.0)
     for i in idx:
         for name, run in runs.items():
-            t, c = time.perf_counter(), time.process_time()
+            t, c, f = time.perf_counter(), time.process_time(), in_fit[0]
             run(glyphs[i].image, char=glyphs[i].char)
             times[name].append(time.perf_counter() - t)
             cpu[name].append(time.process_time() - c)
+            fit_time[name] += in_fit[0] - f
     print(f"{len(idx)} benchmark glyphs, in process, one thread (load {os.getloadavg()[0]:.1f})")
     # CPU ms: this process's CPU time; on a busy machine it is close to what an idle core
     # takes (time waiting for a core is not in it; slower caches still are)
-    print(f"{'method':22s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s} {'CPU ms':>7s}")
+    # in fit: the time inside fit_strokes itself (0 for a method without the fit)
+    print(
+        f"{'method':22s} {'ms/glyph':>9s} {'median':>7s} {'p90':>7s} {'CPU ms':>7s} {'in fit':>7s}"
+    )
     for name, ts in times.items():
         p90 = sorted(ts)[int(0.9 * (len(ts) - 1))]
         print(
             f"{name:22s} {1e3 * statistics.mean(ts):9.1f} {1e3 * statistics.median(ts):7.1f} "
-            f"{1e3 * p90:7.1f} {1e3 * statistics.mean(cpu[name]):7.1f}"
+            f"{1e3 * p90:7.1f} {1e3 * statistics.mean(cpu[name]):7.1f} "
+            f"{1e3 * fit_time[name] / len(ts):7.1f}"
         )
     for with_fit, without in (
         ("skeleton+fit+learned", "skeleton+learned"),
