@@ -288,39 +288,82 @@ def _loss_grad(
     pa, pb, ra_q = pts[q], pts[q + 1], rad[q]  # (Q, 2), (Q, 2), (Q,)
     ab_q = pb - pa
     len2 = (ab_q * ab_q).sum(1)
-    ax, ay = np.repeat(pa[:, 0], cnt), np.repeat(pa[:, 1], cnt)  # (M,) each
-    abx, aby = np.repeat(ab_q[:, 0], cnt), np.repeat(ab_q[:, 1], cnt)
-    den = np.repeat(np.maximum(len2, 1e-6), cnt)
-    ra, dr = np.repeat(ra_q, cnt), np.repeat(rad[q + 1] - ra_q, cnt)
+    per_piece_values = np.stack(
+        [
+            pa[:, 0],
+            pa[:, 1],
+            ab_q[:, 0],
+            ab_q[:, 1],
+            np.maximum(len2, 1e-6),
+            ra_q,
+            rad[q + 1] - ra_q,
+        ]
+    )
+    ax, ay, abx, aby, den, ra, dr = np.repeat(per_piece_values, cnt, axis=1)  # 7 × (M,)
+    # Every (M,) array below is made in place where it can be, with the operations in the order
+    # the formulas in the comments give (the same rounding): allocation is a good part of a step.
+    tmp = np.empty_like(ax)
     apx, apy = band.px - ax, band.py - ay
-    t = (apx * abx + apy * aby) / den  # projection on the piece, unclamped
+    t = apx * abx  # t = (apx·abx + apy·aby) / den: the projection on the piece, unclamped
+    t += np.multiply(apy, aby, out=tmp)
+    t /= den
     u = np.clip(t, 0, 1)
-    dx, dy = apx - u * abx, apy - u * aby
-    dist = np.sqrt(dx * dx + dy * dy + 1e-8)
-    cov = 1 / (1 + np.exp((dist - ra - u * dr) / SIGMA_PX))  # sigmoid(sd / σ)
+    dx = np.subtract(apx, np.multiply(u, abx, out=ax), out=ax)  # dx = apx − u·abx
+    dy = np.subtract(apy, np.multiply(u, aby, out=ay), out=ay)
+    dist = dx * dx  # dist = √(dx² + dy² + 1e-8)
+    dist += np.multiply(dy, dy, out=tmp)
+    dist += 1e-8
+    np.sqrt(dist, out=dist)
+    cov = dist - ra  # cov = 1 / (1 + exp((dist − ra − u·dr) / σ)): sigmoid(sd / σ)
+    cov -= np.multiply(u, dr, out=tmp)
+    cov /= SIGMA_PX
+    np.exp(cov, out=cov)
+    cov += 1
+    np.divide(1, cov, out=cov)
     c = np.minimum(cov, COV_MAX)
-    free = np.exp(np.bincount(band.pixel, np.log(1 - c))).astype(pts.dtype)  # (P,) ∏(1 − c)
+    one_minus_c = np.subtract(1, c, out=c)
+    free = np.exp(np.bincount(band.pixel, np.log(one_minus_c))).astype(pts.dtype)  # ∏(1 − c)
     err = 1 - free - band.target
     loss = float((err * err).sum()) + band.const
     # d loss / d c = 2·err · ∏_{other pairs}(1 − c) = 2·err·free / (1 − c); 0 where capped
-    g_c = (2 / size) * (err * free)[band.pixel] / (1 - c)
-    g_sd = g_c * cov * (1 - cov) / SIGMA_PX * (cov <= COV_MAX)  # (M,); 0 where capped
-    nx, ny = dx / dist, dy / dist
+    g_sd = (err * free)[band.pixel]  # g_sd = (2/size)·that / (1 − c) · cov·(1 − cov) / σ
+    g_sd *= 2 / size
+    g_sd /= one_minus_c
+    g_sd *= cov
+    g_sd *= np.subtract(1, cov, out=tmp)
+    g_sd /= SIGMA_PX
+    g_sd *= cov <= COV_MAX  # 0 where capped
+    nx, ny = np.divide(dx, dist, out=dx), np.divide(dy, dist, out=dy)
     # sd = ra + u·dr − |ap − u·ab|, u the projection clamped to the piece. Through u: the
     # radius term, and n·ab (zero in exact arithmetic, kept to round as autograd did)
-    g_t = g_sd * (dr + nx * abx + ny * aby) * (u == t) / den  # 0 where the clamp holds u
-    g_abx = g_sd * u * nx + g_t * (apx - 2 * t * abx)
-    g_aby = g_sd * u * ny + g_t * (apy - 2 * t * aby)
+    g_t = np.multiply(nx, abx, out=ra)  # g_t = g_sd·(dr + nx·abx + ny·aby)·[u = t] / den
+    g_t += dr
+    g_t += np.multiply(ny, aby, out=tmp)
+    g_t *= g_sd
+    g_t *= u == t  # 0 where the clamp holds u
+    g_t /= den
+    g_su = g_sd * u
+    g_abx = g_su * nx  # g_abx = g_sd·u·nx + g_t·(apx − 2·t·abx)
+    step = np.multiply(2, t, out=tmp)
+    step *= abx
+    g_abx += np.multiply(g_t, np.subtract(apx, step, out=step), out=step)
+    g_aby = g_su * ny
+    step = np.multiply(2, t, out=tmp)
+    step *= aby
+    g_aby += np.multiply(g_t, np.subtract(apy, step, out=step), out=step)
     if (len2 < 1e-6).any():  # a degenerate piece: its length no longer enters the projection
         flat_piece = np.repeat(len2 < 1e-6, cnt)
-        g_abx = np.where(flat_piece, g_sd * u * nx + g_t * apx, g_abx)
-        g_aby = np.where(flat_piece, g_sd * u * ny + g_t * apy, g_aby)
-    g_apx, g_apy = g_t * abx - g_sd * nx, g_t * aby - g_sd * ny
+        g_abx = np.where(flat_piece, g_su * nx + g_t * apx, g_abx)
+        g_aby = np.where(flat_piece, g_su * ny + g_t * apy, g_aby)
+    g_apx = np.multiply(g_t, abx, out=apx)  # g_apx = g_t·abx − g_sd·nx
+    g_apx -= np.multiply(g_sd, nx, out=tmp)
+    g_apy = np.multiply(g_t, aby, out=apy)
+    g_apy -= np.multiply(g_sd, ny, out=tmp)
 
     def per_piece(v: np.ndarray) -> np.ndarray:
         return np.add.reduceat(v, band.starts)  # (Q,)
 
-    gbx, gby, grb = per_piece(g_abx), per_piece(g_aby), per_piece(g_sd * u)
+    gbx, gby, grb = per_piece(g_abx), per_piece(g_aby), per_piece(g_su)
     # a piece is listed once, so q and q + 1 are each without repeats: plain indexing adds
     g_pts = np.zeros_like(pts)
     g_rad = np.zeros_like(rad)
