@@ -4,7 +4,7 @@ The skeleton method (:mod:`calli.decompose.skeleton`) proposes strokes and order
 hanzi rules (:mod:`calli.decompose.order`). This module re-orders the *finished* strokes with a
 small model trained on labelled stroke data (hanzi-writer-data medians of the ``train_5000``
 characters, :mod:`calli.bench.train_order`): for each pair of strokes an MLP over
-hand-built features (:func:`pair_features`) gives a score, made antisymmetric
+hand-built features (:func:`features`) gives a score, made antisymmetric
 (``s(a, b) = f(a, b) − f(b, a)``), that a comes before b. Decoding starts from the rules' order
 and improves it by local search (adjacent swaps and single moves) on the summed pairwise
 log-probabilities, a Kemeny-style objective; so where the model has no opinion the rules stand.
@@ -25,7 +25,10 @@ from calli.errors import InputError
 
 WEIGHTS_NAME = "order-v2"
 N_STROKE = 16
-N_PAIR = 2 * N_STROKE + 12
+N_STROKE2 = 13
+N_EXTRA2 = 18
+N_PAIR = 2 * N_STROKE + 12 + 2 * N_STROKE2 + N_EXTRA2
+N_TOKEN = N_STROKE + N_STROKE2 + 16
 
 
 def weights_path(name: str = WEIGHTS_NAME) -> Path:
@@ -62,16 +65,121 @@ def stroke_features(lines: list[np.ndarray], size: float) -> np.ndarray:
     return out
 
 
-def pair_features(f: np.ndarray, lines: list[np.ndarray], size: float):
-    """Features of every ordered pair (i ≠ j): (i, j) index arrays and an (M, N_PAIR) array.
+def _cut_paths(lines: list[np.ndarray], size: float) -> list[list[tuple[int, int, int]]]:
+    """Each stroke's path down the rules' component cuts (:func:`calli.decompose.order`):
+    one (axis, side, group size) per cut, axis 1 a horizontal line (top/bottom), 0 a vertical
+    one (left/right), side 0 the group written first."""
+    from calli.decompose.order import CUT_TOL, _cut
+    from calli.geometry import resample_polyline
 
-    Columns: both strokes' features, box overlaps, start offsets, rank and length differences,
+    dense = (resample_polyline(p, 1.0) if len(p) > 1 else p for p in lines)
+    ranked = {i: (np.sort(d[:, 0]), np.sort(d[:, 1])) for i, d in enumerate(dense)}
+    paths: list[list[tuple[int, int, int]]] = [[] for _ in lines]
+    tol = CUT_TOL * size
+
+    def rec(items: list[int]) -> None:
+        if len(items) <= 1:
+            return
+        cost_h, by_y = _cut(items, ranked, 1, tol)
+        cost_v, by_x = _cut(items, ranked, 0, tol)
+        if not (np.isfinite(cost_h) or np.isfinite(cost_v)):
+            return
+        axis, groups = (1, by_y) if cost_h <= cost_v else (0, by_x)
+        for side, grp in enumerate(groups):
+            for i in grp:
+                paths[i].append((axis, side, len(grp)))
+            rec(grp)
+
+    rec(list(range(len(lines))))
+    return paths
+
+
+def _context(lines: list[np.ndarray], size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per stroke (N_STROKE2) and per pair (n, n, N_EXTRA2) context of the whole glyph: heading,
+    corners, ranks under simple orders, crossings; attachments between strokes, the rules'
+    component cuts that separate them, ink clusters."""
+    from scipy.spatial import cKDTree
+
+    from calli.decompose.order import _heading
+    from calli.decompose.polyline import douglas_peucker
+
+    n = len(lines)
+    q = [p / size for p in lines]
+    heads = [_heading(p) if len(p) > 1 else "." for p in lines]
+    corners = [len(douglas_peucker(p, 2.0)) - 2 if len(p) > 2 else 0 for p in lines]
+    start = np.array([p[0] for p in q])
+    cen = np.array([p.mean(0) for p in q])
+    top = np.array([p[:, 1].min() for p in q])
+    keys = [start[:, 1], start[:, 0], cen[:, 1], cen[:, 0], top, cen[:, 0] - cen[:, 1]]
+    ranks = np.column_stack([np.argsort(np.argsort(k, kind="stable")) for k in keys])
+    ranks = ranks / max(n - 1, 1)
+    ends = np.array([[p[0], p[-1]] for p in q])  # (n, 2, 2)
+    near = np.zeros((n, n, 2))  # near[i, j]: distance from i's start / end to stroke j
+    for j, p in enumerate(q):
+        d = cKDTree(p).query(ends.reshape(-1, 2))[0].reshape(n, 2)
+        near[:, j] = d
+    gap = np.minimum(near[..., 0], near[..., 1])
+    touch = (gap < 0.03) | (gap.T < 0.03)
+    np.fill_diagonal(touch, False)
+    cluster = np.arange(n)  # ink clusters: strokes joined by touching, by label spreading
+    for _ in range(n):
+        nxt = np.where(touch, cluster[None, :], n).min(1)
+        nxt = np.minimum(nxt, cluster)
+        if (nxt == cluster).all():
+            break
+        cluster = nxt
+    paths = _cut_paths(lines, size)
+    cut = np.zeros((n, n, 5))  # horizontal cut, vertical cut, i's side first, depth, size share
+    for i in range(n):
+        for j in range(n):
+            for d, (u, v) in enumerate(zip(paths[i], paths[j], strict=False)):
+                if u[1] != v[1]:
+                    cut[i, j] = [
+                        u[0] == 1,
+                        u[0] == 0,
+                        1.0 if u[1] < v[1] else -1.0,
+                        d / 4,
+                        u[2] / n,
+                    ]
+                    break
+    per = np.column_stack(
+        [
+            np.array([[h == c for c in ("R", "D", "DL", "DR")] for h in heads], float),
+            np.minimum(corners, 4) / 4,
+            ranks,
+            touch.sum(1) / max(n - 1, 1),
+            np.bincount(cluster)[cluster] / n,
+        ]
+    )
+    rank_diff = ranks[:, None, :] - ranks[None, :, :]
+    pair = np.concatenate(
+        [
+            np.minimum(near, 0.5),  # i's start / end to j
+            np.minimum(near.transpose(1, 0, 2), 0.5),  # j's start / end to i
+            cut,
+            rank_diff,
+            (cluster[:, None] == cluster[None, :])[..., None].astype(float),
+            (cen[:, None, :] - cen[None, :, :]),
+        ],
+        axis=2,
+    )
+    return per, pair
+
+
+def features(lines: list[np.ndarray], size: float):
+    """Per stroke (N_TOKEN: :func:`stroke_features`, the context of :func:`_context`, eight
+    points along it) and per ordered pair (i ≠ j): (tokens, i, j, an (M, N_PAIR) array).
+
+    Pair columns: both strokes' features, box overlaps, start offsets, rank and length
+    differences,
     then the distance between the starts, from a's end to b's start and from b's end to a's
-    start, whether they cross (away from their ends), and whether either box holds the other.
+    start, whether they cross (away from their ends), and whether either box holds the other;
+    then the glyph context of :func:`_context`, both strokes' and the pair's.
     """
     from calli.decompose.order import _crossing
     from calli.decompose.polyline import douglas_peucker
 
+    f = stroke_features(lines, size)
     n = len(f)
     ii, jj = np.nonzero(~np.eye(n, dtype=bool))
     a, b = f[ii], f[jj]
@@ -102,7 +210,21 @@ def pair_features(f: np.ndarray, lines: list[np.ndarray], size: float):
             inside(b, a).astype(float),
         ]
     )
-    return ii, jj, np.hstack([a, b, extra])
+    per, pair = _context(lines, size)
+    x = np.hstack([a, b, extra, per[ii], per[jj], pair[ii, jj]])
+    return np.hstack([f, per, _shape(lines, size)]), ii, jj, x
+
+
+def _shape(lines: list[np.ndarray], size: float) -> np.ndarray:
+    """Eight points evenly along each stroke, on the unit canvas: (n, 16)."""
+    from calli.decompose.polyline import cumulative_length
+
+    out = np.zeros((len(lines), 16))
+    for k, p in enumerate(lines):
+        c = cumulative_length(p) if len(p) > 1 else np.zeros(1)
+        t = np.linspace(0.0, c[-1], 8)
+        out[k] = np.column_stack([np.interp(t, c, p[:, 0]), np.interp(t, c, p[:, 1])]).ravel()
+    return out / size
 
 
 def mlp(x: np.ndarray, w: dict[str, np.ndarray], prefix: str = "") -> np.ndarray:
@@ -125,11 +247,46 @@ def pair_logits(w: dict[str, np.ndarray], lines: list[np.ndarray], size: float) 
     s = np.zeros((n, n))
     if n < 2:
         return s
-    ii, jj, x = pair_features(stroke_features(lines, size), lines, size)
+    if "in_w" not in w:  # a pairwise MLP (order-v2)
+        _, ii, jj, x = features(lines, size)
+        raw = np.zeros((n, n))
+        raw[ii, jj] = mlp(x, w)
+        return raw - raw.T
+    tok, ii, jj, x = features(lines, size)
+    h = encode(w, tok)
     raw = np.zeros((n, n))
-    raw[ii, jj] = mlp(x, w)
+    raw[ii, jj] = mlp(np.hstack([h[ii], h[jj], x]), w, "head_")
     s = raw - raw.T
     return s
+
+
+def _layer_norm(x: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:
+    m = x.mean(-1, keepdims=True)
+    v = ((x - m) ** 2).mean(-1, keepdims=True)
+    return (x - m) / np.sqrt(v + 1e-5) * g + b
+
+
+def encode(w: dict[str, np.ndarray], tok: np.ndarray) -> np.ndarray:
+    """The set encoder of :class:`calli.bench.train_order.SetOrder` in NumPy: each stroke's
+    token, after pre-norm self-attention blocks over all the glyph's strokes, (n, d)."""
+    h = (tok - w["tok_mean"]) / w["tok_scale"] @ w["in_w"].T + w["in_b"]
+    heads = int(w["heads"][0])
+    n, d = h.shape
+    k = 0
+    while f"l{k}_qkv_w" in w:
+        x = _layer_norm(h, w[f"l{k}_ln1_g"], w[f"l{k}_ln1_b"])
+        q, kk, v = np.split(x @ w[f"l{k}_qkv_w"].T + w[f"l{k}_qkv_b"], 3, axis=1)
+        q, kk, v = (a.reshape(n, heads, d // heads).transpose(1, 0, 2) for a in (q, kk, v))
+        att = q @ kk.transpose(0, 2, 1) / np.sqrt(d // heads)
+        att = np.exp(att - att.max(-1, keepdims=True))
+        att /= att.sum(-1, keepdims=True)
+        o = (att @ v).transpose(1, 0, 2).reshape(n, d)
+        h = h + o @ w[f"l{k}_o_w"].T + w[f"l{k}_o_b"]
+        x = _layer_norm(h, w[f"l{k}_ln2_g"], w[f"l{k}_ln2_b"])
+        x = np.maximum(x @ w[f"l{k}_f1_w"].T + w[f"l{k}_f1_b"], 0.0)
+        h = h + x @ w[f"l{k}_f2_w"].T + w[f"l{k}_f2_b"]
+        k += 1
+    return _layer_norm(h, w["ln_g"], w["ln_b"])
 
 
 def _log_sigmoid(x: np.ndarray) -> np.ndarray:
@@ -197,3 +354,34 @@ def reorder(strokes, path: str | None = None):
         lines.append(xy if len(xy) else np.zeros((1, 2)))
     order = decode(pair_logits(w, lines, size))
     return replace(strokes, strokes=tuple(strokes.strokes[i] for i in order))
+
+
+def decode_exact(s: np.ndarray) -> list[int]:
+    """The order maximising sum over i before j of log σ(s[i, j]) exactly, by dynamic
+    programming over the sets of strokes already written (2ⁿ states: for small n only)."""
+    n = len(s)
+    if n < 2:
+        return list(range(n))
+    ls = _log_sigmoid(s)
+    full = 1 << n
+    bits = (np.arange(full)[:, None] >> np.arange(n)) & 1  # (2ⁿ, n) membership
+    gain = bits @ ls  # gain[S, x]: sum over i in S of log P(i before x)
+    best = np.full(full, -np.inf)
+    best[0] = 0.0
+    back = np.zeros(full, dtype=np.int64)
+    count = bits.sum(1)
+    for k in range(n):
+        layer = np.nonzero(count == k)[0]
+        for x in range(n):
+            free = layer[bits[layer, x] == 0]
+            nxt = free | (1 << x)
+            val = best[free] + gain[free, x]
+            better = val > best[nxt]
+            best[nxt[better]] = val[better]
+            back[nxt[better]] = x
+    order, state = [], full - 1
+    while state:
+        x = int(back[state])
+        order.append(x)
+        state ^= 1 << x
+    return order[::-1]
