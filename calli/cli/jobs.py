@@ -83,16 +83,22 @@ def train_order(
     out: Annotated[Path, typer.Option("--out", help="Run folder (examples, checkpoints).")] = Path(
         "runs/order"
     ),
-    glyphs: Annotated[int, typer.Option("--glyphs", min=10, help="train_5000 characters.")] = 1200,
-    epochs: Annotated[int, typer.Option("--epochs", min=1)] = 40,
+    glyphs: Annotated[
+        int | None,
+        typer.Option("--glyphs", min=10, help="train_5000 characters [the card's: 3200]."),
+    ] = None,
+    epochs: Annotated[int | None, typer.Option("--epochs", min=1)] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
 ) -> None:
     """Train the learned stroke order (skeleton+fit+learned) on hanzi-writer-data medians."""
     with handled():
+        from dataclasses import replace
+
         from calli.bench.train_order import OrderConfig, train
 
-        cfg = OrderConfig(glyphs=glyphs, epochs=epochs, seed=seed)
+        given = {"glyphs": glyphs, "epochs": epochs}
+        cfg = replace(OrderConfig(seed=seed), **{k: v for k, v in given.items() if v is not None})
         path = train(cfg, out, resume=resume, log=log)
         log(f"weights: {path} (copy it and its .json card to weights/ to ship them)")
 

@@ -98,8 +98,6 @@ def _context(lines: list[np.ndarray], size: float) -> tuple[np.ndarray, np.ndarr
     """Per stroke (N_STROKE2) and per pair (n, n, N_EXTRA2) context of the whole glyph: heading,
     corners, ranks under simple orders, crossings; attachments between strokes, the rules'
     component cuts that separate them, ink clusters."""
-    from scipy.spatial import cKDTree
-
     from calli.decompose.order import _heading
     from calli.decompose.polyline import douglas_peucker
 
@@ -114,10 +112,11 @@ def _context(lines: list[np.ndarray], size: float) -> tuple[np.ndarray, np.ndarr
     ranks = np.column_stack([np.argsort(np.argsort(k, kind="stable")) for k in keys])
     ranks = ranks / max(n - 1, 1)
     ends = np.array([[p[0], p[-1]] for p in q])  # (n, 2, 2)
-    near = np.zeros((n, n, 2))  # near[i, j]: distance from i's start / end to stroke j
-    for j, p in enumerate(q):
-        d = cKDTree(p).query(ends.reshape(-1, 2))[0].reshape(n, 2)
-        near[:, j] = d
+    pts = np.vstack(q)
+    first = np.cumsum([0] + [len(p) for p in q[:-1]])
+    d2 = ((ends.reshape(-1, 1, 2) - pts[None]) ** 2).sum(-1)  # (2n, all points)
+    near = np.sqrt(np.minimum.reduceat(d2, first, axis=1)).reshape(n, 2, n).transpose(0, 2, 1)
+    # near[i, j]: distance from i's start / end to stroke j
     gap = np.minimum(near[..., 0], near[..., 1])
     touch = (gap < 0.03) | (gap.T < 0.03)
     np.fill_diagonal(touch, False)
@@ -176,7 +175,6 @@ def features(lines: list[np.ndarray], size: float):
     start, whether they cross (away from their ends), and whether either box holds the other;
     then the glyph context of :func:`_context`, both strokes' and the pair's.
     """
-    from calli.decompose.order import _crossing
     from calli.decompose.polyline import douglas_peucker
 
     f = stroke_features(lines, size)
@@ -186,11 +184,7 @@ def features(lines: list[np.ndarray], size: float):
     ox = np.minimum(a[:, 6], b[:, 6]) - np.maximum(a[:, 4], b[:, 4])  # x overlap of boxes
     oy = np.minimum(a[:, 7], b[:, 7]) - np.maximum(a[:, 5], b[:, 5])
     simple = [p[douglas_peucker(p, 1.5)] if len(p) > 2 else p for p in lines]
-    cross = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            if len(simple[i]) > 1 and len(simple[j]) > 1:
-                cross[i, j] = cross[j, i] = _crossing(simple[i], simple[j], 0.04 * size)
+    cross = _crossings(simple, 0.04 * size).astype(float)
     inside = lambda p, q: (  # noqa: E731
         (p[:, 4] <= q[:, 4]) & (p[:, 5] <= q[:, 5]) & (p[:, 6] >= q[:, 6]) & (p[:, 7] >= q[:, 7])
     )
@@ -213,6 +207,37 @@ def features(lines: list[np.ndarray], size: float):
     per, pair = _context(lines, size)
     x = np.hstack([a, b, extra, per[ii], per[jj], pair[ii, jj]])
     return np.hstack([f, per, _shape(lines, size)]), ii, jj, x
+
+
+def _crossings(polys: list[np.ndarray], margin: float) -> np.ndarray:
+    """(n, n) bool: whether polylines i and j cross at a point at least ``margin`` from all four
+    ends; :func:`calli.decompose.order._crossing` for every pair at once."""
+    n = len(polys)
+    out = np.zeros((n, n), dtype=bool)
+    segs = [(k, p) for k, p in enumerate(polys) if len(p) > 1]
+    if len(segs) < 2:
+        return out
+    own = np.concatenate([np.full(len(p) - 1, k) for k, p in segs])
+    p0 = np.vstack([p[:-1] for _, p in segs])
+    r = np.vstack([np.diff(p, axis=0) for _, p in segs])
+    seg_len = np.hypot(r[:, 0], r[:, 1])
+    arc0 = np.concatenate(
+        [np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))[:-1]]) for _, p in segs]
+    )
+    total = np.concatenate(
+        [np.full(len(p) - 1, np.hypot(*np.diff(p, axis=0).T).sum()) for _, p in segs]
+    )
+    a, b = np.nonzero(own[:, None] < own[None, :])
+    den = r[a, 0] * r[b, 1] - r[a, 1] * r[b, 0]
+    qp = p0[b] - p0[a]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (qp[:, 0] * r[b, 1] - qp[:, 1] * r[b, 0]) / den
+        u = (qp[:, 0] * r[a, 1] - qp[:, 1] * r[a, 0]) / den
+    sa, sb = arc0[a] + t * seg_len[a], arc0[b] + u * seg_len[b]
+    hit = (np.abs(den) > 1e-9) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    hit &= (sa >= margin) & (sa <= total[a] - margin) & (sb >= margin) & (sb <= total[b] - margin)
+    out[own[a[hit]], own[b[hit]]] = True
+    return out | out.T
 
 
 def _shape(lines: list[np.ndarray], size: float) -> np.ndarray:
