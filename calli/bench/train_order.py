@@ -34,14 +34,14 @@ KINDS = ("skeleton+fit", "learned+fit+rules", "gt")
 @dataclass(frozen=True)
 class OrderConfig:
     manifest: str = "train_5000"
-    glyphs: int = 5000  # characters taken from the manifest, in its order (less the val slice)
+    glyphs: int = 4000  # characters taken from the manifest, in its order (less the val slice)
     val_start: int = 4000  # the validation slice no model trains on
     val_n: int = 300
     segmenters: tuple[str, ...] = KINDS  # the strokes the order model learns to re-order
     ukai_share: float = 0.3  # of those, also drawn in UKai (when the outlines agree)
     seed: int = 0
-    blocks: int = 2  # self-attention blocks over the strokes (0: a pairwise MLP)
-    width: int = 64
+    blocks: int = 3  # self-attention blocks over the strokes (0: a pairwise MLP)
+    width: int = 96
     heads: int = 4
     hidden: int = 128  # the pair head
     layers: int = 2
@@ -233,14 +233,14 @@ def pair_examples(raw: list[Path], resume: bool = True, log=print) -> dict[str, 
     n strokes, so glyphs weigh about alike), character index ``char`` and glyph ``kind``."""
     from safetensors.numpy import load_file, save_file
 
-    from calli.decompose.learned import N_PAIR
+    from calli.decompose.learned import FEATURES
 
     parts, t0 = [], time.time()
     for path in raw:
         cache = path.with_name(path.name.replace("raw-", "pairs-"))
         if resume and cache.is_file():
             d = load_file(str(cache))
-            if d["ab"].shape[1] == N_PAIR:
+            if int(d.pop("features", np.zeros(1))[0]) == FEATURES:
                 parts.append(d)
                 continue
         cols: dict[str, list] = {k: [] for k in ("tok", "tok_glyph", "glyph", "i", "j")}
@@ -259,7 +259,7 @@ def pair_examples(raw: list[Path], resume: bool = True, log=print) -> dict[str, 
             cols["kind"].append(np.full(m, g["kind"]))
         d = {k: np.concatenate(v) for k, v in cols.items()}
         d = {k: v.astype(np.float32 if v.dtype.kind == "f" else np.int32) for k, v in d.items()}
-        save_file(d, str(cache))
+        save_file(d | {"features": np.array([FEATURES])}, str(cache))
         parts.append(d)
         log(f"features of {path.name}: {len(d['y'])} pairs, {time.time() - t0:.0f} s")
     out = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}

@@ -85,7 +85,7 @@ def train_order(
     ),
     glyphs: Annotated[
         int | None,
-        typer.Option("--glyphs", min=10, help="train_5000 characters [the card's: 3200]."),
+        typer.Option("--glyphs", min=10, help="train_5000 characters [4000]."),
     ] = None,
     epochs: Annotated[int | None, typer.Option("--epochs", min=1)] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,

@@ -3,14 +3,20 @@
 The skeleton method (:mod:`calli.decompose.skeleton`) proposes strokes and orders them by the
 hanzi rules (:mod:`calli.decompose.order`). This module re-orders the *finished* strokes with a
 small model trained on labelled stroke data (hanzi-writer-data medians of the ``train_5000``
-characters, :mod:`calli.bench.train_order`): for each pair of strokes an MLP over
-hand-built features (:func:`features`) gives a score, made antisymmetric
-(``s(a, b) = f(a, b) − f(b, a)``), that a comes before b. Decoding starts from the rules' order
-and improves it by local search (adjacent swaps and single moves) on the summed pairwise
-log-probabilities, a Kemeny-style objective; so where the model has no opinion the rules stand.
+characters, :mod:`calli.bench.train_order`). Each stroke is a token of hand-built features
+(:func:`features`: ends, box, directions, its rank under the rules and under simple orders,
+its heading, how many strokes it touches, eight points along it); a few self-attention blocks
+over all the glyph's tokens (:func:`encode`) give each stroke its context, and an MLP head over
+both strokes' encodings and the pair's features (box overlaps, offsets, crossing, containment,
+how close each one's ends come to the other, the rules' component cut that separates them, the
+same ink cluster) gives ``f(a, b)``; the score ``s(a, b) = f(a, b) − f(b, a)`` is antisymmetric.
+Decoding starts from the rules' order and improves it by local search (single moves) on the
+summed pairwise log-probabilities, a Kemeny-style objective (:func:`decode`; on validation it
+finds the exact optimum of :func:`decode_exact` for every glyph of ≤ 12 strokes). Weights
+without attention blocks (``order-v2``) are read as a plain pairwise MLP.
 
 Torch is only for training; inference is a few matrix products here, the weights read from a
-safetensors file with its JSON card beside it (``weights/order-v2.*``).
+safetensors file with its JSON card beside it (``weights/order-v3.*``).
 """
 
 from __future__ import annotations
@@ -23,12 +29,13 @@ import numpy as np
 
 from calli.errors import InputError
 
-WEIGHTS_NAME = "order-v2"
+WEIGHTS_NAME = "order-v3"
 N_STROKE = 16
 N_STROKE2 = 13
 N_EXTRA2 = 18
 N_PAIR = 2 * N_STROKE + 12 + 2 * N_STROKE2 + N_EXTRA2
 N_TOKEN = N_STROKE + N_STROKE2 + 16
+FEATURES = 3  # bumped whenever a feature changes (the trainer's cached features follow it)
 
 
 def weights_path(name: str = WEIGHTS_NAME) -> Path:
@@ -94,17 +101,18 @@ def _cut_paths(lines: list[np.ndarray], size: float) -> list[list[tuple[int, int
     return paths
 
 
-def _context(lines: list[np.ndarray], size: float) -> tuple[np.ndarray, np.ndarray]:
+def _context(
+    lines: list[np.ndarray], simple: list[np.ndarray], size: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Per stroke (N_STROKE2) and per pair (n, n, N_EXTRA2) context of the whole glyph: heading,
     corners, ranks under simple orders, crossings; attachments between strokes, the rules'
-    component cuts that separate them, ink clusters."""
+    component cuts that separate them, ink clusters. ``simple``: the strokes simplified."""
     from calli.decompose.order import _heading
-    from calli.decompose.polyline import douglas_peucker
 
     n = len(lines)
     q = [p / size for p in lines]
     heads = [_heading(p) if len(p) > 1 else "." for p in lines]
-    corners = [len(douglas_peucker(p, 2.0)) - 2 if len(p) > 2 else 0 for p in lines]
+    corners = [max(len(p) - 2, 0) for p in simple]
     start = np.array([p[0] for p in q])
     cen = np.array([p.mean(0) for p in q])
     top = np.array([p[:, 1].min() for p in q])
@@ -204,7 +212,7 @@ def features(lines: list[np.ndarray], size: float):
             inside(b, a).astype(float),
         ]
     )
-    per, pair = _context(lines, size)
+    per, pair = _context(lines, simple, size)
     x = np.hstack([a, b, extra, per[ii], per[jj], pair[ii, jj]])
     return np.hstack([f, per, _shape(lines, size)]), ii, jj, x
 
