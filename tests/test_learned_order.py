@@ -67,6 +67,7 @@ def test_training_rows_are_the_pairs_of_the_glyph():
     lines = _glyph()
     gt = np.array([0, 2, -1, 1, 3])
     tok, i, j, ab, ba, y = to.glyph_pairs({"lines": lines, "gt": gt})
+    assert tok.shape == (5, learned.N_TOKEN)
     _, ii, jj, x = learned.features(lines, 256.0)
     row = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(ii, jj, strict=True))}
     assert 2 not in set(i) | set(j) and len(y) == 6
