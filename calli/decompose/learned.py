@@ -136,19 +136,21 @@ def _context(
             break
         cluster = nxt
     paths = _cut_paths(lines, size)
-    cut = np.zeros((n, n, 5))  # horizontal cut, vertical cut, i's side first, depth, size share
-    for i in range(n):
-        for j in range(n):
-            for d, (u, v) in enumerate(zip(paths[i], paths[j], strict=False)):
-                if u[1] != v[1]:
-                    cut[i, j] = [
-                        u[0] == 1,
-                        u[0] == 0,
-                        1.0 if u[1] < v[1] else -1.0,
-                        d / 4,
-                        u[2] / n,
-                    ]
-                    break
+    depth = max(1, max(len(p) for p in paths))
+    path = np.full((n, depth, 3), -1.0)  # per level: axis, side, group size
+    for i, p in enumerate(paths):
+        if p:
+            path[i, : len(p)] = p
+    axis, side, grp = path[..., 0], path[..., 1], path[..., 2]
+    differ = (side[:, None] != side[None, :]) & (side[:, None] >= 0) & (side[None, :] >= 0)
+    d = differ.argmax(2)  # (n, n): the level of the cut that separates i and j
+    full = lambda a: np.broadcast_to(a[:, None, :], (n, n, depth))  # noqa: E731
+    pick = lambda a: np.take_along_axis(full(a), d[..., None], 2)[..., 0]  # noqa: E731
+    ax, si = pick(axis), pick(side)  # d is symmetric: j's side at that level is si.T
+    sj = si.T
+    cut = np.stack([ax == 1, ax == 0, np.where(si < sj, 1.0, -1.0), d / 4, pick(grp) / n], axis=2)
+    cut = np.where(differ.any(2)[..., None], cut, 0.0)
+    # horizontal cut, vertical cut, i's side first, depth, i's group share
     per = np.column_stack(
         [
             np.array([[h == c for c in ("R", "D", "DL", "DR")] for h in heads], float),
