@@ -75,3 +75,13 @@ def test_training_rows_are_the_pairs_of_the_glyph():
         assert np.array_equal(ab[k], x[row[(i[k], j[k])]])
         assert np.array_equal(ba[k], x[row[(j[k], i[k])]])
         assert y[k] == (gt[i[k]] < gt[j[k]])
+
+
+def test_shipped_model_on_degenerate_strokes():
+    w = learned.load()
+    lines = [np.array([[50.0, 50.0]]), np.array([[10.0, 100], [200, 100]]), np.zeros((1, 2))]
+    s = learned.pair_logits(w, lines, 256.0)
+    assert np.isfinite(s).all() and np.allclose(s, -s.T)
+    assert sorted(learned.decode(s)) == [0, 1, 2]
+    many = [np.array([[10.0 + 7 * k, 20], [12 + 7 * k, 230]]) for k in range(30)]
+    assert sorted(learned.decode(learned.pair_logits(w, many, 256.0))) == list(range(30))
