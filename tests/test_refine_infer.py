@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -136,25 +138,33 @@ def test_a_policy_for_an_older_state_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("tool", TOOLS)
-def test_the_guard_never_writes_a_stroke_worse_than_unrefined(tool, glyphs):
-    """Stroke by stroke, the guarded result scores at least the unrefined poses."""
-    from calli.refine.glyphs import Glyph
+def test_the_guard_never_writes_worse_than_unrefined(tool, glyphs):
+    """On the strokes' own glyph, exactly (no tolerance): refined ≥ unrefined, glyph by glyph;
+    and the IoU the guard computes is the written trajectory's, to the last bit."""
+    from calli.refine.infer import _rollout
+
+    policy = load_policy(tool)
+    for s in [*glyphs, broken_line()]:
+        m = _mask(s)
+        assert iou(refine(s, tool, policy=policy), m) >= iou(unrefined(s, tool), m)
+        joined = join_false_breaks(s, m)
+        poses, before, after = _rollout(policy, joined, mask=m)
+        raw = unrefined(joined, tool)
+        assert after == iou(replace(raw, strokes=tuple(poses)), m)
+        assert before == iou(raw, m) and after >= before
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_follow_places_what_stepping_places(tool, glyphs):
+    """The guard-free rollout (no stamping) gives the poses start/step would write."""
     from calli.refine.writer import StrokeWriter
 
     policy = load_policy(tool)
-    cfg = policy.card["env"]
-    for s in glyphs[:3]:
-        joined = join_false_breaks(s, _mask(s))
-        traj = refine(s, tool, policy=policy)
-        g = Glyph.from_strokes(joined, cfg["step_frac"] * 256, cfg["extend"])
-        env = StrokeWriter(
-            tool,
-            [g],
-            max_offset=cfg["max_offset"],
-            size_offset=cfg["size_offset"],
-            scope=cfg["scope"],
-        )
-        for k, poses in enumerate(traj.strokes):
-            env.start(0, k)
-            zero = env.zero_action_iou()
-            assert env.replay(0, k, poses) >= zero - 1e-12
+    env = StrokeWriter(tool, glyphs[:2], scope="glyph")
+    for gi in range(2):
+        for k in range(len(env.glyphs[gi].points)):
+            fast = env.follow(gi, k, policy.act).copy()
+            obs, done = env.start(gi, k), False
+            while not done:
+                obs, _, done, _, _ = env.step(policy.act(obs))
+            np.testing.assert_array_equal(fast, env.poses)

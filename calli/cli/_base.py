@@ -34,6 +34,56 @@ def _flags_show_no_type() -> None:
 
 _flags_show_no_type()
 
+
+def _plain_values_without_pydantic() -> None:
+    """typer checks every option value with a pydantic TypeAdapter, and importing pydantic
+    costs ~0.15 s, a third of a one-glyph ``calli refine``. A plain string, or a whole number
+    or decimal written out in digits within the option's min/max, gets here the value the
+    adapter would give; anything else (a bad or out-of-range value, a path, a list) still
+    goes to typer's adapter, so every error message stays typer's own."""
+    import re
+
+    from typer import core
+
+    built = core._TyperParameter.get_runtime_param
+    whole, decimal = re.compile(r"-?[0-9]+"), re.compile(r"-?[0-9]+(\.[0-9]+)?")
+
+    def plain(desc, value):
+        info, kind = desc.parameter_info, desc.annotation
+        if info.parser is not None or desc.file_annotation is not None or info.clamp:
+            return None
+        if kind is str:
+            return value if type(value) is str else None
+        if kind is int:
+            v = value if type(value) is int else None
+            if type(value) is str and whole.fullmatch(value):
+                v = int(value)
+        elif kind is float:
+            v = float(value) if type(value) in (int, float) else None
+            if type(value) is str and decimal.fullmatch(value):
+                v = float(value)
+        else:
+            return None
+        if v is None or (info.min is not None and v < info.min):
+            return None
+        return None if info.max is not None and v > info.max else v
+
+    class Plain:
+        """Answers plain values itself and hands the rest to typer's runtime param."""
+
+        @staticmethod
+        def coerce(value, param, ctx):
+            many = param.multiple or param.nargs == -1
+            if value is None:  # as typer's RuntimeParam.coerce, without building the adapter
+                return () if many else None
+            v = plain(param.type_descriptor, value) if not many and param.nargs == 1 else None
+            return v if v is not None else built(param).coerce(value, param=param, ctx=ctx)
+
+    core._TyperParameter.get_runtime_param = lambda self: Plain
+
+
+_plain_values_without_pydantic()
+
 app = typer.Typer(
     name="calli",
     help="Rewrite calligraphy: glyph image → ordered strokes → tool trajectory → paper.",
@@ -58,9 +108,15 @@ def _console():
 
 
 def log(msg: str) -> None:
-    """A line for the user on stderr (never stdout, which pipes carry)."""
-    if not state.quiet:
+    """A line for the user on stderr (never stdout, which pipes carry). Without rich markup
+    (no ``[``) it is written as it is: importing rich costs ~0.05 s of a short command."""
+    if state.quiet:
+        return
+    if "[" in msg:
         _console().print(msg)
+    else:
+        sys.stderr.write(msg + "\n")
+        sys.stderr.flush()
 
 
 def fail(msg: str, code: int = 1) -> typer.Exit:

@@ -12,11 +12,10 @@ from collections.abc import Callable
 from functools import cache
 from typing import Any
 
-import numpy as np
-
 from calli import __version__
 from calli.errors import FormatError, VersionError
 from calli.formats.records import CALIBRATION, STROKES, TRAJECTORY
+from calli.formats.regular import regular, segments_regular
 from calli.resources import formats_dir
 
 #: The version of each format this calli writes (and the newest it reads).
@@ -105,60 +104,6 @@ def _non_finite(obj: Any, path: list) -> list | None:
     return None
 
 
-_SEGMENT_KEYS = ("p0", "p1", "p2", "w0", "w1")
-
-
-@cache
-def _segment_bounds(version: int) -> tuple[np.ndarray, np.ndarray]:
-    """The least and greatest value of a strokes segment's 8 numbers (p0, p1, p2, w0, w1), as
-    the schema's ``point`` and ``width`` definitions set them."""
-    defs = json.loads((formats_dir() / f"{STROKES}.v{version}.schema.json").read_text())["$defs"]
-    xs = defs["point"]["prefixItems"]
-    point_lo = [xs[0]["minimum"], xs[1]["minimum"]]
-    point_hi = [xs[0]["maximum"], xs[1]["maximum"]]
-    w = defs["width"]
-    lo = np.array(point_lo * 3 + [w["minimum"]] * 2, float)
-    hi = np.array(point_hi * 3 + [w["maximum"]] * 2, float)
-    return lo, hi
-
-
-def _is_number(v: Any) -> bool:
-    return type(v) in (int, float)
-
-
-def _segments_valid(doc: dict, version: int) -> bool:
-    """Whether every segment of a strokes document passes the schema's segment rules, checked
-    all at once with numpy: JSON Schema in Python costs ~50 µs a segment, and a glyph has
-    hundreds. The strokes' own rules too (a non-empty segment list; a glyph index ≥ 0). False on
-    anything irregular, so that the schema itself then names the problem."""
-    strokes = doc.get("strokes")
-    if type(strokes) is not list:
-        return False
-    rows = []
-    for st in strokes:
-        segs = st.get("segments") if type(st) is dict else None
-        if type(segs) is not list or not segs:
-            return False
-        if "glyph" in st and not (type(st["glyph"]) is int and st["glyph"] >= 0):
-            return False
-        for g in segs:
-            if type(g) is not dict or any(k not in g for k in _SEGMENT_KEYS):
-                return False
-            row = (
-                [*g["p0"], *g["p1"], *g["p2"], g["w0"], g["w1"]]
-                if all(type(g[k]) is list and len(g[k]) == 2 for k in _SEGMENT_KEYS[:3])
-                else None
-            )
-            if row is None or not all(_is_number(v) for v in row):
-                return False
-            rows.append(row)
-    if not rows:
-        return True
-    a = np.array(rows, float)
-    lo, hi = _segment_bounds(version)
-    return bool(((a >= lo) & (a <= hi)).all())
-
-
 def _one_segment_each(doc: dict) -> dict:
     """The document cut to its first stroke's first segment, for the rest of the schema (every
     stroke has passed the stroke rules: segments, and a glyph index if any)."""
@@ -186,7 +131,9 @@ def validate(doc: Any) -> tuple[str, int]:
         raise FormatError(
             "must be a finite number (NaN and infinity are not allowed)", json_path(bad)
         )
-    if fmt == STROKES and _segments_valid(doc, version):
+    if version == CURRENT[fmt] and regular(doc, fmt, version):
+        return fmt, version  # every rule checked without JSON Schema (calli.formats.regular)
+    if fmt == STROKES and segments_regular(doc, version):
         doc = _one_segment_each(doc)  # every other segment has passed the same rules already
     errors = sorted(_validator(fmt, version).iter_errors(doc), key=lambda e: list(e.absolute_path))
     if errors:

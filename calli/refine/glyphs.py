@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -57,16 +58,21 @@ def directions(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class Glyph:
-    """A glyph prepared once for many episodes: mask, contour distance, points, territories."""
+    """A glyph prepared once for many episodes: mask, contour distance, points, territories
+    (computed when first asked for: refinement at inference needs none)."""
 
     mask: np.ndarray  # (H, W) bool, True = ink
     dist: np.ndarray  # (H, W) float32, px to the nearest background pixel
     points: list[np.ndarray]  # per stroke (N, 2) px
-    territory: np.ndarray  # (H, W) int16: index of the nearest stroke on ink, -1 elsewhere
     canvas_w: int
     widths: list[np.ndarray] = field(default_factory=list)  # per stroke (N,): the coarse width
     # per (tool, max_offset): the zero-action ink of every stroke, for scope="glyph" (see CalliEnv)
     context: dict = field(default_factory=dict, repr=False)
+
+    @cached_property
+    def territory(self) -> np.ndarray:
+        """(H, W) int16: the index of the nearest stroke on ink, -1 elsewhere."""
+        return territories(self.mask, self.points)
 
     @classmethod
     def from_strokes(
@@ -94,9 +100,7 @@ class Glyph:
         step = step_px if step_px is not None else 4.0 * w / 256
         xyw = stroke_samples(strokes, step, extend)
         pts = [p[:, :2] for p in xyw]
-        return cls(
-            mask, contour_distance(mask), pts, territories(mask, pts), w, [p[:, 2] for p in xyw]
-        )
+        return cls(mask, contour_distance(mask), pts, w, [p[:, 2] for p in xyw])
 
 
 def contour_distance(mask: np.ndarray) -> np.ndarray:

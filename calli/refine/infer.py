@@ -12,6 +12,7 @@ written as one stroke (the paper's Fig. 6 repair). Joining only ever removes pen
 from __future__ import annotations
 
 import json
+import math
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -28,6 +29,7 @@ from calli.formats import (
     decode_glyph,
 )
 from calli.geometry import join_false_breaks
+from calli.refine.choose import choose
 from calli.refine.glyphs import Glyph, stroke_samples
 from calli.refine.writer import OBS_VERSION, StrokeWriter
 from calli.utensils import get_tool, poses_along
@@ -110,10 +112,12 @@ def _rollout(
     recorder=None,
     guard: bool = True,
     mask: np.ndarray | None = None,
-) -> tuple[np.ndarray, ...]:
-    """The policy's poses for every stroke. With ``guard``, a stroke whose policy poses cover
-    its share of the glyph worse than the unrefined poses keeps those (the env's IoU: with the
-    shipped cards' scope, the whole glyph in the stroke's window, the others unrefined)."""
+) -> tuple[tuple[np.ndarray, ...], float, float]:
+    """The policy's poses for every stroke, with the IoU of the unrefined writing and of these
+    poses (NaN without ``guard``). With ``guard``, a stroke keeps its policy poses only where
+    they raise the IoU of the whole writing (calli.refine.choose: on exactly what is written),
+    else its unrefined poses, so the result never covers the glyph worse than the unrefined
+    writing of the same strokes."""
     cfg = policy.card["env"]
     w = strokes.canvas.width_px
     glyph = Glyph.from_strokes(strokes, cfg["step_frac"] * w, cfg["extend"], mask)
@@ -123,29 +127,22 @@ def _rollout(
         max_offset=cfg["max_offset"],
         size_offset=cfg.get("size_offset", 0.01),
         dense_iou=cfg["dense_iou"],
-        scope=cfg.get("scope", "territory"),
+        scope="territory",  # no reward is read here: no zero-action context to build
     )
-    out, n = [], 0
+    out, base, n = [], [], 0
     for k in range(len(glyph.points)):
-        obs = env.start(0, k)
-        base = env.base.copy()
-        zero = env.zero_action_iou() if guard else 0.0
-        done = False
-        while not done:
-            obs, _, done, _, _ = env.step(policy.act(obs))
-            if recorder is not None:
-                x, y, r, th = env.poses[env.i - 1]
-                recorder.set_step("refine_step", n)
-                recorder.strips("refine/footprint", [env.tool.polygon(x, y, r, th, w)])
-                recorder.scalar("refine/r_px", r)
-                n += 1
-        poses = _trim(env.poses.copy(), glyph.dist)
-        if guard:
-            mine = env.iou if len(poses) == len(env.poses) else env.replay(0, k, poses)
-            if zero > mine:
-                poses = base
-        out.append(poses)
-    return tuple(out)
+        poses = env.follow(0, k, policy.act)
+        for x, y, r, th in poses if recorder is not None else ():
+            recorder.set_step("refine_step", n)
+            recorder.strips("refine/footprint", [env.tool.polygon(x, y, r, th, w)])
+            recorder.scalar("refine/r_px", r)
+            n += 1
+        base.append(env.base.copy())
+        out.append(_trim(poses.copy(), glyph.dist))
+    if not guard:
+        return tuple(out), math.nan, math.nan
+    chosen, before, after = choose(env.tool, glyph.mask, base, out)
+    return tuple(chosen), before, after
 
 
 def _trim(poses: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -187,7 +184,9 @@ def refine(
     fine-tuned result is kept only if its IoU with the glyph is higher. ``progress(step,
     total, scores)`` reports fine-tuning; ``recorder`` (a calli.record.Recorder) receives the
     tool's footprint at every step. ``guard`` keeps, stroke by stroke, the unrefined poses
-    where the policy's cover the glyph worse (measured on the stroke's share of the glyph).
+    where the policy's lower the IoU of the whole writing with the glyph, measured on exactly
+    what is written; the result then never scores below :func:`unrefined` on the strokes'
+    own glyph image (where joining false breaks would, the unrefined writing is returned).
     """
     policy = policy or load_policy(tool)
     if policy.tool != tool:
@@ -196,18 +195,28 @@ def refine(
         raise InputError("there are no strokes to refine")
     mask = _glyph_mask(strokes)
     joined = join_false_breaks(strokes, mask)
-    poses = _rollout(policy, joined, recorder, guard, mask)
+    poses, _, best = _rollout(policy, joined, recorder, guard, mask)
     traj = _trajectory(joined, tool, poses, policy)
     if finetune_steps > 0:
         tuned = finetune(policy, joined, finetune_steps, progress=progress, seed=seed)
-        cand = _trajectory(joined, tool, _rollout(tuned, joined, guard=guard, mask=mask), tuned)
-        if iou(cand, mask) > iou(traj, mask):
+        tuned_poses, _, score = _rollout(tuned, joined, guard=guard, mask=mask)
+        cand = _trajectory(joined, tool, tuned_poses, tuned)
+        score = score if guard else iou(cand, mask)
+        if score > (best if guard else iou(traj, mask)):
+            best = score
             traj = replace(
                 cand,
                 provenance=replace(
                     cand.provenance, weights=f"{policy.path.name}+finetune{finetune_steps}"
                 ),
             )
+    if guard and len(joined.strokes) != len(strokes.strokes):
+        cfg = policy.card["env"]
+        w = strokes.canvas.width_px
+        raw = unrefined(strokes, tool, cfg["step_frac"] * w, cfg["extend"])
+        if iou(raw, mask) > best:
+            why = "the unrefined writing, false breaks kept, covers the glyph better"
+            traj = replace(raw, provenance=replace(traj.provenance, fallback=why))
     return traj
 
 

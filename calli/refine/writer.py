@@ -161,7 +161,8 @@ class StrokeWriter:
         self._start(self.glyphs[glyph], stroke)
         return self._obs()
 
-    def _start(self, g: Glyph, k: int) -> None:
+    def _begin(self, g: Glyph, k: int) -> None:
+        """The episode's points and pose state: everything the state and ``place`` read."""
         self.g, self.k = g, k
         w = g.canvas_w
         self.P = g.points[k]
@@ -172,6 +173,16 @@ class StrokeWriter:
         widths = g.widths[k] if g.widths else np.zeros(len(self.P))
         self.W = widths
         self.base = poses_along(self.tool, np.column_stack([self.P, widths]), w)
+        self.i = 0
+        self.prev_act = np.zeros((self.act_dim,), np.float32)
+        self.r = min(bilinear(g.dist, *self.P[0]), self.cap)
+        self.size = float(self.base[0, 2])
+        self.theta = float(self.base[0, 3])
+        self.poses = np.zeros((len(self.P), 4))
+
+    def _start(self, g: Glyph, k: int) -> None:
+        self._begin(g, k)
+        w = g.canvas_w
         # The window holds every footprint this stroke can stamp.
         reach = self.off_px + self._reach_px(w) + 2
         h_img, w_img = g.mask.shape
@@ -196,13 +207,21 @@ class StrokeWriter:
         self.ink4 = np.zeros((self.G.shape[0] * _SS, self.G.shape[1] * _SS), np.uint8)
         self.n_hit = 0  # |I' ∩ T|
         self.n_out = 0  # |I' \ G|, where free
-        self.i = 0
         self.prev_poly: np.ndarray | None = None
-        self.prev_act = np.zeros((self.act_dim,), np.float32)
-        self.r = min(bilinear(g.dist, *self.P[0]), self.cap)
-        self.size = float(self.base[0, 2])
-        self.theta = float(self.base[0, 3])
-        self.poses = np.zeros((len(self.P), 4))
+
+    def follow(self, glyph: int, stroke: int, act) -> np.ndarray:
+        """The poses (N, 4) that ``act(obs) -> action`` writes stroke ``stroke`` of glyph
+        ``glyph`` with, stamping nothing: the state never reads the ink, so these are the
+        poses ``start`` and ``step`` would place, at a fraction of the cost (no reward)."""
+        self._begin(self.glyphs[glyph], stroke)
+        while self.i < len(self.P):
+            action = act(self._obs())
+            x, y, size, theta, r = self.place(action)
+            self.poses[self.i] = (x, y, size, theta)
+            self.r, self.size, self.theta = r, size, theta
+            self.prev_act = np.clip(np.asarray(action, np.float32), -1, 1)
+            self.i += 1
+        return self.poses
 
     def _reach_px(self, w: float) -> float:
         return self.tool.reach_px(self.cap, w)
