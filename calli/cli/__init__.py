@@ -31,7 +31,7 @@ def main() -> None:
 
     usage_error = typer.BadParameter.__mro__[1]  # click's UsageError, which typer vendors
     try:
-        code = app(prog_name="calli", standalone_mode=False)
+        code = _only_the_command(sys.argv[1:])(prog_name="calli", standalone_mode=False)
     except usage_error as e:
         if state.debug:
             raise
@@ -45,3 +45,30 @@ def main() -> None:
         sys.stderr.write(f"calli: error: {e.format_message()}\n")
         sys.exit(getattr(e, "exit_code", 1))
     sys.exit(code if isinstance(code, int) else 0)
+
+
+def _only_the_command(args: list[str]) -> typer.Typer:
+    """The app with only the command (or command group) that ``args`` name, so that typer builds
+    that one alone: building all of them costs ~0.05 s of every call. ``calli`` alone, its
+    --help or --version, and a name that is no command (click's error lists the commands) get
+    the whole app; the options before the command are the app's own flags."""
+    import copy
+
+    from typer.main import get_command_name
+
+    rest = list(args)
+    while rest and rest[0] in ("--debug", "--quiet", "-q"):
+        rest.pop(0)
+    if not rest or rest[0].startswith("-"):
+        return app
+    name = rest[0]
+    one = copy.copy(app)
+    one.registered_commands = [
+        c
+        for c in app.registered_commands
+        if (c.name or get_command_name(c.callback.__name__)) == name
+    ]
+    one.registered_groups = [
+        g for g in app.registered_groups if (g.name or g.typer_instance.info.name) == name
+    ]
+    return one if one.registered_commands or one.registered_groups else app

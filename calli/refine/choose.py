@@ -6,7 +6,8 @@ consecutive ones, on a supersampled canvas, a pixel counting as ink when at leas
 and compared with the glyph's mask as :func:`calli.refine.infer.iou` compares it, so the
 IoU :func:`choose` returns is the one the written trajectory scores, to the last bit. Each stroke
 is drawn once per candidate, in its own window; a choice then changes only the pixels of that
-window, so trying a stroke costs its window alone.
+window, so trying a stroke costs its window alone (:class:`Writing`, also used to search for
+the best residual actions directly, scripts/refine_headroom.py).
 """
 
 from __future__ import annotations
@@ -92,6 +93,67 @@ def _covered(big4: np.ndarray, ss: int) -> np.ndarray:
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) >= 128
 
 
+class Writing:
+    """The whole writing of a glyph, stroke by stroke, and its exact IoU with ``mask`` (H, W);
+    a stroke's poses can be tried (:meth:`iou_with`) and changed (:meth:`set`) at the cost of
+    that stroke's window."""
+
+    def __init__(self, tool: Utensil, mask: np.ndarray, poses: Sequence[np.ndarray]):
+        self.tool, self.mask = tool, mask
+        h, w = mask.shape
+        self.ss = supersampling(h, w)
+        self.big = (h * self.ss, w * self.ss)
+        self.count = np.zeros(self.big, np.uint16)  # strokes inking each supersampled pixel
+        self.poses = list(poses)
+        self.inks = [self._ink(p) for p in self.poses]
+        for ink in self.inks:
+            ink.add_to(self.count)
+        cov = _covered(self.count > 0, self.ss)
+        self.inter, self.union = int((cov & mask).sum()), int((cov | mask).sum())
+
+    def _ink(self, poses: np.ndarray) -> _Ink:
+        return _Ink(self.tool, poses, self.mask.shape[1], self.big, self.ss)
+
+    @property
+    def iou(self) -> float:
+        return self.inter / self.union if self.union else 1.0
+
+    def _try(self, k: int, poses: np.ndarray):
+        new = self._ink(poses)
+        win = _union(self.inks[k].box(), new.box())
+        if win is None:
+            return new, None, self.inter, self.union
+        y0, x0, y1, x1 = win
+        ss = self.ss
+        sl = (slice(y0, y1), slice(x0, x1))
+        here = self.count[sl].copy()
+        before = _covered(here > 0, ss)
+        _shift(here, self.inks[k], y0, x0, -1)
+        _shift(here, new, y0, x0, 1)
+        after = _covered(here > 0, ss)
+        g = self.mask[y0 // ss : y1 // ss, x0 // ss : x1 // ss]
+        inter = self.inter - int((before & g).sum()) + int((after & g).sum())
+        union = self.union - int((before | g).sum()) + int((after | g).sum())
+        return new, (sl, here), inter, union
+
+    def iou_with(self, k: int, poses: np.ndarray) -> float:
+        """The IoU were stroke ``k`` written with ``poses`` instead (nothing changes)."""
+        _, _, inter, union = self._try(k, poses)
+        return inter / union if union else 1.0
+
+    def set(self, k: int, poses: np.ndarray, only_if_better: bool = False) -> bool:
+        """Write stroke ``k`` with ``poses`` (with ``only_if_better``: only where the IoU rises,
+        compared exactly as fractions); whether it changed."""
+        new, patch, inter, union = self._try(k, poses)
+        if only_if_better and not inter * max(self.union, 1) > self.inter * max(union, 1):
+            return False
+        if patch is not None:
+            self.count[patch[0]] = patch[1]
+        self.inter, self.union = inter, union
+        self.inks[k], self.poses[k] = new, poses
+        return True
+
+
 def choose(
     tool: Utensil,
     mask: np.ndarray,
@@ -104,43 +166,13 @@ def choose(
     Returns (poses per stroke, IoU of the base writing, IoU of the chosen writing). The second
     is never below the first: each accepted change raises the IoU.
     """
-    h, w = mask.shape
-    ss = supersampling(h, w)
-    big = (h * ss, w * ss)
-    count = np.zeros(big, np.uint16)  # strokes inking each supersampled pixel
-    inks = [_Ink(tool, p, w, big, ss) for p in base]
-    for ink in inks:
-        ink.add_to(count)
-    cov = _covered(count > 0, ss)
-    inter, union = int((cov & mask).sum()), int((cov | mask).sum())
-    start = inter / union if union else 1.0
-    chosen = list(base)
+    writing = Writing(tool, mask, base)
+    start = writing.iou
     for k, poses in enumerate(cand):
-        if poses is base[k] or (
-            np.shape(poses) == np.shape(base[k]) and np.array_equal(poses, base[k])
-        ):
-            continue
-        new = _Ink(tool, poses, w, big, ss)
-        win = _union(inks[k].box(), new.box())
-        if win is None:
-            continue
-        y0, x0, y1, x1 = win
-        sl = (slice(y0, y1), slice(x0, x1))
-        sl1 = (slice(y0 // ss, y1 // ss), slice(x0 // ss, x1 // ss))
-        here = count[sl].copy()
-        before = _covered(here > 0, ss)
-        _shift(here, inks[k], y0, x0, -1)
-        _shift(here, new, y0, x0, 1)
-        after = _covered(here > 0, ss)
-        g = mask[sl1]
-        i2 = inter - int((before & g).sum()) + int((after & g).sum())
-        u2 = union - int((before | g).sum()) + int((after | g).sum())
-        if i2 * max(union, 1) > inter * max(u2, 1):  # i2 / u2 > inter / union, exactly
-            count[sl] = here
-            inter, union = i2, u2
-            inks[k] = new
-            chosen[k] = poses
-    return chosen, start, inter / union if union else 1.0
+        same = np.shape(poses) == np.shape(base[k]) and np.array_equal(poses, base[k])
+        if not same:
+            writing.set(k, poses, only_if_better=True)
+    return writing.poses, start, writing.iou
 
 
 def _shift(window: np.ndarray, ink: _Ink, y0: int, x0: int, sign: int) -> None:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -224,6 +223,8 @@ def finetune(
     policy: Policy, strokes: Strokes, steps: int, *, progress=None, seed: int = 0
 ) -> Policy:
     """Continue SAC from ``policy`` on one glyph for ``steps`` env steps; a new Policy."""
+    import tempfile
+
     from calli.refine.sac import SACSettings, train_policy
     from calli.settings import settings_from
 
