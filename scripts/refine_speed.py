@@ -1,11 +1,14 @@
 """Where a one-glyph ``calli refine`` call spends its time, against a bare Python start.
 
 Every round runs, each in a fresh process, timed from launch to exit: a bare ``python -c
-pass``, ``import numpy, cv2`` (what any calli stage needs), ``calli validate`` on the strokes
-file (calli's own floor: the CLI, reading and checking one file), then ``calli refine`` for each
-tool. Rounds interleave the commands, so that load from other processes falls on all alike; the
-table gives the median of the rounds. Then, in this process, the parts of one refine call:
-importing calli.refine.infer, loading the policy, and refine() itself.
+pass``, ``import numpy`` and ``import numpy, cv2`` (what any calli stage needs), ``calli
+validate`` on the strokes file (calli's own floor: the CLI, reading and checking one file), then
+``calli refine`` for each tool, and with ``--baseline`` another checkout's ``calli refine``.
+Rounds interleave the commands, so that load from other processes falls on all alike; the
+table gives the median of the rounds. Then the parts of one ``calli refine --tool brush``, each
+round in a fresh process of each checkout: imports (numpy + cv2, typer, calli.cli, the
+modules refine loads), typer building the command, reading the strokes, loading the policy,
+refine() and writing the trajectory.
 
     python scripts/refine_speed.py [--rounds 7] [--tools brush,fude,marker] [--weights-dir D]
         [--baseline /work/main]
@@ -14,6 +17,7 @@ importing calli.refine.infer, loading the policy, and refine() itself.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -58,6 +62,7 @@ def main() -> None:
 
     cmds = {
         "python -c pass": [sys.executable, "-c", "pass"],
+        "python -c 'import numpy'": [sys.executable, "-c", "import numpy"],
         "python -c 'import numpy, cv2'": [sys.executable, "-c", "import numpy, cv2"],
         "calli validate strokes.json": [*calli, "validate", str(strokes)],
     }
@@ -98,27 +103,63 @@ def main() -> None:
         m = statistics.median(v)
         print(f"| `{k}` | {m:.3f} | {m - bare:.3f} |")
 
-    # The parts, in process.
-    t = time.perf_counter()
-    from calli import formats
-    from calli.refine.infer import load_policy, refine
+    # The parts of one call, each round in a fresh process of each checkout.
+    trees = {"this checkout": str(Path(__file__).resolve().parents[1])}
+    if args.baseline:
+        trees[f"baseline ({args.baseline})"] = str(Path(args.baseline).resolve())
+    parts: dict[str, list[dict]] = {k: [] for k in trees}
+    code = PARTS.format(strokes=str(strokes), out=str(tmp / "parts.json"))
+    for _ in range(args.rounds):
+        for k, root in trees.items():
+            res = subprocess.run(
+                [sys.executable, "-c", code],
+                check=True,
+                capture_output=True,
+                text=True,
+                env={**env, "PYTHONPATH": root},
+            )
+            parts[k].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    names = list(parts["this checkout"][0])
+    print("\nparts of `calli refine strokes.json --tool brush`, ms (median of fresh processes)\n")
+    print("| part | " + " | ".join(trees) + " |")
+    print("| --- |" + " ---: |" * len(trees))
+    for n in names:
+        cells = [f"{statistics.median(r[n] for r in parts[k]):.0f}" for k in trees]
+        print(f"| {n} | " + " | ".join(cells) + " |")
 
-    t_import = time.perf_counter() - t
-    s = formats.load_as(str(strokes), formats.Strokes)
-    print(f"\nin process: import calli.refine.infer {1000 * t_import:.0f} ms (with numpy, cv2)\n")
-    print("| tool | load policy ms | refine() ms (median) |")
-    print("| --- | ---: | ---: |")
-    for tool in tools:
-        w = None if args.weights_dir is None else f"{args.weights_dir}/refine-{tool}.safetensors"
-        t = time.perf_counter()
-        policy = load_policy(tool, w)
-        t_load = time.perf_counter() - t
-        runs = []
-        for _ in range(args.rounds):
-            t = time.perf_counter()
-            refine(s, tool, policy=policy)
-            runs.append(time.perf_counter() - t)
-        print(f"| {tool} | {1000 * t_load:.1f} | {1000 * statistics.median(runs):.0f} |")
+
+PARTS = """
+import json, time
+t = [time.perf_counter()]
+import numpy, cv2
+t.append(time.perf_counter())
+import typer
+t.append(time.perf_counter())
+import calli.cli as cli
+t.append(time.perf_counter())
+import typer.main
+one = getattr(cli, "_only_the_command", lambda a: cli.app)(["refine"])
+typer.main.get_command(one)
+t.append(time.perf_counter())
+from calli import formats
+from calli.refine.infer import load_policy, refine
+t.append(time.perf_counter())
+s = formats.load_as({strokes!r}, formats.Strokes)
+t.append(time.perf_counter())
+p = load_policy("brush")
+t.append(time.perf_counter())
+traj = refine(s, "brush", policy=p)
+t.append(time.perf_counter())
+from calli.io import write_atomic
+write_atomic({out!r}, formats.dumps(traj))
+t.append(time.perf_counter())
+names = ["import numpy + cv2", "import typer", "import calli.cli", "typer builds the command",
+         "import calli.formats + calli.refine.infer", "read the strokes", "load the policy",
+         "refine()", "write the trajectory"]
+d = {{n: 1000 * (b - a) for n, a, b in zip(names, t, t[1:])}}
+d["sum"] = 1000 * (t[-1] - t[0])
+print(json.dumps(d))
+"""
 
 
 if __name__ == "__main__":

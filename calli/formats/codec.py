@@ -370,7 +370,19 @@ def encode_glyph(ink: np.ndarray) -> bytes:
 
 
 def decode_glyph(png: bytes) -> np.ndarray:
-    """1-bit PNG → boolean ink mask (True = ink)."""
+    """1-bit PNG → boolean ink mask (True = ink).
+
+    A PNG of one 8-bit grey channel holding only black and white (what :func:`encode_glyph`
+    writes) is read with OpenCV, which refine has loaded anyway; anything else with Pillow,
+    whose first image costs ~0.1 s of plugin loading. Both read such a PNG to the same pixels.
+    """
+    if png[:8] == b"\x89PNG\r\n\x1a\n":
+        import cv2
+
+        img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+        plain = img is not None and img.ndim == 2 and img.dtype == np.uint8
+        if plain and not ((img != 0) & (img != 255)).any():
+            return img < 128
     from PIL import Image
 
     try:
