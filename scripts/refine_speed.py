@@ -117,6 +117,7 @@ def main() -> None:
                 capture_output=True,
                 text=True,
                 env={**env, "PYTHONPATH": root},
+                cwd=tmp,  # `python -c` puts the working folder first on sys.path
             )
             parts[k].append(json.loads(res.stdout.strip().splitlines()[-1]))
     names = list(parts["this checkout"][0])

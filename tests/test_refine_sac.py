@@ -100,3 +100,23 @@ def test_actor_delay_keeps_the_initial_policy(tmp_path):
     obs = np.random.default_rng(0).uniform(-1, 1, (16, OBS_DIM)).astype(np.float32)
     assert np.abs(policy.act(obs)).max() == 0.0
     assert card["scores"][-1]["iou"] == pytest.approx(card["scores"][0]["zero_action"]["iou"])
+
+
+def test_imitation_warm_start_finds_the_offset(tmp_path):
+    """Searched actions cloned into the actor: before any SAC update of the actor, the policy
+    already moves the stroke onto the glyph."""
+    s = tiny_settings(
+        total_steps=600,
+        warmup_steps=200,
+        zero_init_mean=True,
+        init_log_sigma=-1.6,
+        actor_delay=10**6,
+        imitate_glyphs=1,
+        imitate_steps=400,
+    )
+    path = train_policy("brush", [shifted_glyph()], s, seed=0, out_dir=tmp_path)
+    card = json.loads(path.with_suffix(".json").read_text())
+    found = card["data"]["imitation"]
+    assert found["iou_searched"] > found["iou_unrefined"] + 0.05
+    first = card["scores"][0]
+    assert first["iou"] > first["zero_action"]["iou"] + 0.03, first

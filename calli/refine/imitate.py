@@ -118,3 +118,19 @@ def clone_into(actor, obs: np.ndarray, acts: np.ndarray, steps: int, seed: int =
         loss.backward()
         opt.step()
     return float(loss.detach())
+
+
+def warm_start(algo, tool: str, glyphs: Sequence[Glyph], settings, seed: int) -> dict:
+    """Behaviour cloning of searched actions into a SAC algorithm's actor, before SAC: on
+    ``settings.imitate_glyphs`` glyphs drawn (seeded) from ``glyphs``. What it found and fitted."""
+    import time
+
+    t = time.monotonic()
+    rng = np.random.default_rng(seed + 20_000)
+    n = min(settings.imitate_glyphs, len(glyphs))
+    pick = sorted(int(i) for i in rng.choice(len(glyphs), n, replace=False))
+    env_kwargs = {"max_offset": settings.max_offset, "size_offset": settings.size_offset}
+    obs, acts, info = searched_examples(tool, [glyphs[i] for i in pick], env_kwargs)
+    info["mse"] = clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed)
+    info["seconds"] = round(time.monotonic() - t, 1)
+    return info

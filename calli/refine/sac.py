@@ -111,6 +111,11 @@ class SACSettings:
     """Gradient steps at the start in which only the critics (and α) learn. An untrained
     critic's action gradient is noise, and following it drags a good initial policy (see
     ``zero_init_mean``) far from the coarse points before the critic knows better."""
+    imitate_glyphs: int = 0
+    """Training glyphs on which residual actions are searched to warm-start the actor by
+    behaviour cloning before SAC (calli.refine.imitate); 0: none."""
+    imitate_steps: int = 3000
+    """Gradient steps of that behaviour cloning."""
     threads: int = 1
     """torch threads (the machine is shared)."""
     env_kwargs: dict = field(default_factory=dict)
@@ -291,6 +296,10 @@ def train_policy(
         state = json.loads(ckpt_json.read_text())
     elif init is not None:
         load_into(algo, init)
+    elif settings.imitate_glyphs:
+        from calli.refine.imitate import warm_start
+
+        info["imitation"] = warm_start(algo, tool, train_data, settings, seed)
     base_seconds = float(state["train_seconds"])
 
     buffer = VectorReplayBuffer(
