@@ -5,7 +5,10 @@ For every glyph the coarse strokes come from the default decomposer, the skeleto
 then writes them twice: unrefined (calli.refine.infer.unrefined, the coarse strokes as they are,
 which is also the policy's zero action) and refined by the shipped policy. Both are
 rendered with calli.render.ink and compared with the glyph by IoU (coverage > 0.5 against
-the glyph's ink). Pen lifts are strokes − 1; ms/glyph times refine() alone, after a warm-up.
+the benchmark glyph's ink). refine's guard compares with the glyph image the strokes carry (the
+decomposer's binarisation, a few pixels off the benchmark's), so "glyphs worse" is also counted
+against that image, in brackets: there it is 0 by construction. Pen lifts are strokes − 1;
+ms/glyph times refine() alone, after a warm-up.
 "Policy only" is refine(guard=False): no per-stroke fallback to the unrefined poses. "Joined,
 unrefined" writes the coarse strokes after refine's false-break repair but without the policy,
 so that the policy's own share of the gain shows.
@@ -109,12 +112,14 @@ def main() -> None:
         w = None if args.weights_dir is None else f"{args.weights_dir}/refine-{tool}.safetensors"
         policy = load_policy(tool, w)
         refine(coarse[0], tool, policy=policy)  # warm-up
-        iu, ij, ir, ip, lc, lr, ms = [], [], [], [], [], [], []
+        iu, ij, ir, ip, lc, lr, ms, own = [], [], [], [], [], [], [], []
         for s, m in zip(coarse, masks, strict=True):
             t = time.perf_counter()
             traj = refine(s, tool, policy=policy)
             ms.append(1000 * (time.perf_counter() - t))
             iu.append(iou(unrefined(s, tool), m))
+            g = _glyph_mask(s)  # the glyph image refine sees (its guard's reference)
+            own.append(iou(traj, g) - iou(unrefined(s, tool), g))
             ij.append(iou(unrefined(join_false_breaks(s, _glyph_mask(s)), tool), m))
             ir.append(iou(traj, m))
             ip.append(iou(refine(s, tool, policy=policy, guard=False), m))
@@ -131,6 +136,7 @@ def main() -> None:
                 "iou_policy_only": float(np.mean(ip)),
                 "glyphs_improved": int((ir > iu).sum()),
                 "glyphs_worse": int((ir < iu).sum()),
+                "glyphs_worse_own_glyph": int((np.array(own) < 0).sum()),
                 "pen_lifts_coarse": int(sum(lc)),
                 "pen_lifts_refined": int(sum(lr)),
                 "glyphs_with_more_lifts": int(sum(b > a for a, b in zip(lc, lr, strict=True))),
@@ -144,7 +150,8 @@ def main() -> None:
     print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from {how}\n")
     print(
         "| tool | IoU unrefined | IoU joined, unrefined | IoU refined | IoU policy only (no guard) "
-        "| glyphs improved | glyphs worse | pen lifts coarse → refined | ms/glyph (max) |"
+        "| glyphs improved | glyphs worse (on the strokes' own glyph image) "
+        "| pen lifts coarse → refined | ms/glyph (max) |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
@@ -152,7 +159,8 @@ def main() -> None:
             f"| {r['tool']} | {r['iou_unrefined']:.3f} | {r['iou_joined_unrefined']:.3f} | "
             f"{r['iou_refined']:.3f} | "
             f"{r['iou_policy_only']:.3f} | "
-            f"{r['glyphs_improved']}/{r['glyphs']} | {r['glyphs_worse']} | "
+            f"{r['glyphs_improved']}/{r['glyphs']} | {r['glyphs_worse']} "
+            f"({r['glyphs_worse_own_glyph']}) | "
             f"{r['pen_lifts_coarse']} → {r['pen_lifts_refined']} | "
             f"{r['ms_per_glyph']:.0f} ({r['ms_per_glyph_max']:.0f}) |"
         )
