@@ -129,7 +129,7 @@ def main() -> None:
 
 def _poses(env, k: int, action) -> np.ndarray:
     """Stroke k written with a fixed action (None: zero), or a ramp (2·dim values: start, end)."""
-    from calli.refine.infer import _trim
+    from calli.refine.glyphs import trim_off_ink
 
     dim = env.act_dim
     if action is None:
@@ -140,7 +140,7 @@ def _poses(env, k: int, action) -> np.ndarray:
     else:
         a0, a1 = action[:dim], action[dim:]
         poses = env.follow(0, k, lambda obs: a0 + (a1 - a0) * obs[0])  # obs[0] = progress h
-    return _trim(poses.copy(), env.glyphs[0].dist)
+    return trim_off_ink(poses.copy(), env.glyphs[0].dist)
 
 
 def _glyph_iou(w, env, action) -> float:

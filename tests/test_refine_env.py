@@ -217,8 +217,8 @@ def test_marker_nib_matches_the_stroke_width():
 
 @pytest.mark.parametrize("scope", ["glyph", "territory"])
 def test_zero_action_iou_is_what_the_unrefined_poses_score(scope, glyphs):
-    """The guard compares a policy with the unrefined poses through zero_action_iou, which in
-    glyph scope reads the context instead of writing the stroke again."""
+    """zero_action_iou (the env's score of the unrefined poses) in glyph scope reads the
+    context instead of writing the stroke again."""
     env = CalliEnv("marker", glyphs, scope=scope)
     for gi in range(len(glyphs)):
         for k in range(len(env.glyphs[gi].points)):

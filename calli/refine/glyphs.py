@@ -103,6 +103,20 @@ class Glyph:
         return cls(mask, contour_distance(mask), pts, w, [p[:, 2] for p in xyw])
 
 
+def trim_off_ink(poses: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Drop end poses whose centre is off the ink: they would only add ink outside the glyph."""
+    h, w = dist.shape
+    xi = np.clip(np.round(poses[:, 0]).astype(int), 0, w - 1)
+    yi = np.clip(np.round(poses[:, 1]).astype(int), 0, h - 1)
+    inside = np.flatnonzero(dist[yi, xi] >= 1.0)
+    if len(inside) == 0:
+        return poses
+    lo, hi = int(inside[0]), int(inside[-1]) + 1
+    if hi - lo < 2:
+        return poses
+    return poses[lo:hi]
+
+
 def contour_distance(mask: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
 

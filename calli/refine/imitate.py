@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from calli.refine.choose import Writing
-from calli.refine.glyphs import Glyph
+from calli.refine.glyphs import Glyph, trim_off_ink
 from calli.refine.writer import StrokeWriter
 
 LEVELS = (-1.0, -0.6, -0.3, -0.15, 0.0, 0.15, 0.3, 0.6, 1.0)
@@ -26,8 +26,6 @@ LEVELS = (-1.0, -0.6, -0.3, -0.15, 0.0, 0.15, 0.3, 0.6, 1.0)
 def ramp_poses(env: StrokeWriter, k: int, ramp: np.ndarray) -> tuple[np.ndarray, list, list]:
     """Stroke k written with the ramp (start values, end values): poses (trimmed as refine
     trims them), and the states and actions along the way."""
-    from calli.refine.infer import _trim
-
     dim = env.act_dim
     a0, a1 = ramp[:dim], ramp[dim:]
     seen_obs, seen_act = [], []
@@ -39,7 +37,7 @@ def ramp_poses(env: StrokeWriter, k: int, ramp: np.ndarray) -> tuple[np.ndarray,
         return a
 
     poses = env.follow(0, k, act)
-    return _trim(poses.copy(), env.glyphs[0].dist), seen_obs, seen_act
+    return trim_off_ink(poses.copy(), env.glyphs[0].dist), seen_obs, seen_act
 
 
 def search_glyph(

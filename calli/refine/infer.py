@@ -29,7 +29,7 @@ from calli.formats import (
 )
 from calli.geometry import join_false_breaks
 from calli.refine.choose import choose
-from calli.refine.glyphs import Glyph, stroke_samples
+from calli.refine.glyphs import Glyph, stroke_samples, trim_off_ink
 from calli.refine.writer import OBS_VERSION, StrokeWriter
 from calli.utensils import get_tool, poses_along
 
@@ -137,25 +137,11 @@ def _rollout(
             recorder.scalar("refine/r_px", r)
             n += 1
         base.append(env.base.copy())
-        out.append(_trim(poses.copy(), glyph.dist))
+        out.append(trim_off_ink(poses.copy(), glyph.dist))
     if not guard:
         return tuple(out), math.nan, math.nan
     chosen, before, after = choose(env.tool, glyph.mask, base, out)
     return tuple(chosen), before, after
-
-
-def _trim(poses: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Drop end poses whose centre is off the ink: they would only add ink outside the glyph."""
-    h, w = dist.shape
-    xi = np.clip(np.round(poses[:, 0]).astype(int), 0, w - 1)
-    yi = np.clip(np.round(poses[:, 1]).astype(int), 0, h - 1)
-    inside = np.flatnonzero(dist[yi, xi] >= 1.0)
-    if len(inside) == 0:
-        return poses
-    lo, hi = int(inside[0]), int(inside[-1]) + 1
-    if hi - lo < 2:
-        return poses
-    return poses[lo:hi]
 
 
 def iou(traj: Trajectory | Strokes, mask: np.ndarray) -> float:
