@@ -35,6 +35,8 @@ def main() -> None:
     ap.add_argument("--quality", default=None, help="scripts/refine_quality.py --json output")
     ap.add_argument("--minutes", type=float, default=None, help="the --minutes of the run")
     ap.add_argument("--to", default="weights")
+    ap.add_argument("--recipe", default=None, help="the command that reproduces the run")
+    ap.add_argument("--validation", default=None, help="scripts/refine_validate.py --json output")
     args = ap.parse_args()
     src = Path(args.run) / args.tool
     card = json.loads((src / f"refine-{args.tool}.json").read_text())
@@ -53,7 +55,14 @@ def main() -> None:
         "distances r and d."
     )
     minutes = f" --minutes {args.minutes:g}" if args.minutes else ""
-    card["recipe"] = f"calli train refine --tool {args.tool}{minutes} (the default settings)"
+    card["recipe"] = args.recipe or (
+        f"calli train refine --tool {args.tool}{minutes} (the default settings)"
+    )
+    if args.validation:
+        card["validation"] = {
+            **json.loads(Path(args.validation).read_text()),
+            "set": "the 50 held-out train_1000 glyphs (scripts/refine_validate.py)",
+        }
     card["run"] = {
         "env_steps": state["env_steps"],
         "grad_steps": state["grad_steps"],
