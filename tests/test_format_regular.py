@@ -124,3 +124,22 @@ def test_a_refine_round_trip_needs_no_jsonschema(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_non_finite_numbers_outside_the_fast_checks_are_named():
+    """The poses' non-finite walk is cut to one pose only when the strokes hold nothing else."""
+    import math
+
+    doc = _examples()["trajectory"]
+    n = len(doc["strokes"]) - 1
+    doc["strokes"][n]["note"] = [0.5, math.inf]
+    with pytest.raises(FormatError, match=rf"strokes\[{n}\]\.note\[1\]: must be a finite"):
+        F.loads(json.dumps(doc))
+    doc = _examples()["trajectory"]
+    doc["tool"]["params"]["r_max"] = math.nan
+    with pytest.raises(FormatError, match=r"tool\.params\.r_max: must be a finite"):
+        F.loads(json.dumps(doc))
+    doc = _examples()["trajectory"]
+    doc["strokes"][n]["points"][-1][0] = math.inf
+    with pytest.raises(FormatError, match=rf"strokes\[{n}\]\.points\[\d+\]\[0\]"):
+        F.loads(json.dumps(doc))

@@ -21,6 +21,9 @@ from calli.formats.records import STROKES, TRAJECTORY
 from calli.resources import formats_dir
 
 _SEGMENT_KEYS = ("p0", "p1", "p2", "w0", "w1")
+_SEGMENT_KEY_SET = frozenset(_SEGMENT_KEYS)
+_STROKE_KEYS = frozenset(("segments", "glyph"))
+_POSE_STROKE_KEYS = frozenset(("points", "glyph"))
 
 
 def _schema(fmt: str, version: int) -> dict:
@@ -92,17 +95,20 @@ def _within(rows: list, lo: np.ndarray, hi: np.ndarray) -> bool:
 
 def segments_regular(doc: dict, version: int) -> bool:
     """Whether every stroke of a strokes document passes the schema's stroke rules: a non-empty
-    list of segments, each with its 8 numbers in range, and a glyph index ≥ 0 if any."""
+    list of segments, each with its 8 numbers in range, and a glyph index ≥ 0 if any; and holds
+    nothing more than calli writes (else the schema and the non-finite walk read it all)."""
     strokes = doc.get("strokes")
     if type(strokes) is not list:
         return False
     rows = []
     for st in strokes:
-        segs = st.get("segments") if type(st) is dict else None
+        if type(st) is not dict or not st.keys() <= _STROKE_KEYS:
+            return False
+        segs = st.get("segments")
         if type(segs) is not list or not segs or not _glyph_index(st):
             return False
         for g in segs:
-            if type(g) is not dict or any(k not in g for k in _SEGMENT_KEYS):
+            if type(g) is not dict or g.keys() != _SEGMENT_KEY_SET:
                 return False
             if not all(type(g[k]) is list and len(g[k]) == 2 for k in _SEGMENT_KEYS[:3]):
                 return False
@@ -110,13 +116,17 @@ def segments_regular(doc: dict, version: int) -> bool:
     return _within(rows, *_segment_rules(version))
 
 
-def _poses_regular(doc: dict, version: int) -> bool:
+def poses_regular(doc: dict, version: int) -> bool:
+    """Whether every stroke of a trajectory passes the schema's stroke rules (a non-empty list
+    of poses of 4 numbers in range, a glyph index ≥ 0 if any) and holds nothing more."""
     strokes = doc.get("strokes")
     if type(strokes) is not list:
         return False
     rows = []
     for st in strokes:
-        pts = st.get("points") if type(st) is dict else None
+        if type(st) is not dict or not st.keys() <= _POSE_STROKE_KEYS:
+            return False
+        pts = st.get("points")
         if type(pts) is not list or not pts or not _glyph_index(st):
             return False
         rows.extend(pts)
@@ -194,7 +204,7 @@ def regular(doc: dict, fmt: str, version: int) -> bool:
     except (OSError, KeyError, TypeError, ValueError):  # a schema of another shape: use it
         return False
     if fmt == TRAJECTORY:
-        if not _tool_regular(doc.get("tool"), rules) or not _poses_regular(doc, version):
+        if not _tool_regular(doc.get("tool"), rules) or not poses_regular(doc, version):
             return False
     elif not segments_regular(doc, version):
         return False

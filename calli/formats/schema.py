@@ -15,7 +15,7 @@ from typing import Any
 from calli import __version__
 from calli.errors import FormatError, VersionError
 from calli.formats.records import CALIBRATION, STROKES, TRAJECTORY
-from calli.formats.regular import regular, segments_regular
+from calli.formats.regular import poses_regular, regular, segments_regular
 from calli.resources import formats_dir
 
 #: The version of each format this calli writes (and the newest it reads).
@@ -111,6 +111,13 @@ def _one_segment_each(doc: dict) -> dict:
     return dict(doc, strokes=[dict(st, segments=st["segments"][:1]) for st in first])
 
 
+def _one_pose_each(doc: dict) -> dict:
+    """The document cut to its first stroke's first pose (every stroke has passed the pose and
+    stroke rules)."""
+    first = doc["strokes"][:1]
+    return dict(doc, strokes=[dict(st, points=st["points"][:1]) for st in first])
+
+
 def validate(doc: Any) -> tuple[str, int]:
     """Upgrade-free check of a parsed document. Returns (format, version) or raises FormatError."""
     if not isinstance(doc, dict):
@@ -126,16 +133,23 @@ def validate(doc: Any) -> tuple[str, int]:
             f"{fmt} v{version} was written by a newer calli; this calli {__version__} reads up to "
             f"v{CURRENT[fmt]}: upgrade calli"
         )
-    bad = _non_finite(doc, [])
+    small = doc  # what the non-finite walk and the schema still have to read
+    if fmt == STROKES and segments_regular(doc, version):
+        # every segment has passed its rules (finite, in bounds) and the strokes hold nothing
+        # else: the rest of the checks need only the first stroke's first segment
+        small = _one_segment_each(doc)
+    elif fmt == TRAJECTORY and poses_regular(doc, version):
+        small = _one_pose_each(doc)  # the same for the poses
+    bad = _non_finite(small, [])
     if bad is not None:
         raise FormatError(
             "must be a finite number (NaN and infinity are not allowed)", json_path(bad)
         )
     if version == CURRENT[fmt] and regular(doc, fmt, version):
         return fmt, version  # every rule checked without JSON Schema (calli.formats.regular)
-    if fmt == STROKES and segments_regular(doc, version):
-        doc = _one_segment_each(doc)  # every other segment has passed the same rules already
-    errors = sorted(_validator(fmt, version).iter_errors(doc), key=lambda e: list(e.absolute_path))
+    errors = sorted(
+        _validator(fmt, version).iter_errors(small), key=lambda e: list(e.absolute_path)
+    )
     if errors:
         # The deepest error on the first bad path says the most.
         first = errors[0]
