@@ -336,8 +336,9 @@ def refine(
             "--finetune",
             min=0,
             help="Continue SAC on this glyph for N steps, keeping the result only if it is "
-            "better. Slow (about a minute per 1000 steps on a busy core) and, measured on "
-            "held-out glyphs, 2000 steps gained nothing for the marker.",
+            "better. Slow (on a shared 2-core machine 20-60 s a glyph for N = 2000, 3-7 "
+            "minutes for 20000) and, measured on held-out glyphs, it gained nothing: N = 2000 "
+            "for every tool, 20000 for the brush and the fude pen.",
         ),
     ] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
