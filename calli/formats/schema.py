@@ -12,11 +12,10 @@ from collections.abc import Callable
 from functools import cache
 from typing import Any
 
-import numpy as np
-
 from calli import __version__
 from calli.errors import FormatError, VersionError
 from calli.formats.records import CALIBRATION, STROKES, TRAJECTORY
+from calli.formats.regular import poses_regular, regular, segments_regular
 from calli.resources import formats_dir
 
 #: The version of each format this calli writes (and the newest it reads).
@@ -105,70 +104,18 @@ def _non_finite(obj: Any, path: list) -> list | None:
     return None
 
 
-_SEGMENT_KEYS = ("p0", "p1", "p2", "w0", "w1")
-_SEGMENT_KEY_SET = frozenset(_SEGMENT_KEYS)
-_STROKE_KEYS = frozenset(("segments", "glyph"))
-
-
-@cache
-def _segment_bounds(version: int) -> tuple[np.ndarray, np.ndarray]:
-    """The least and greatest value of a strokes segment's 8 numbers (p0, p1, p2, w0, w1), as
-    the schema's ``point`` and ``width`` definitions set them."""
-    defs = json.loads((formats_dir() / f"{STROKES}.v{version}.schema.json").read_text())["$defs"]
-    xs = defs["point"]["prefixItems"]
-    point_lo = [xs[0]["minimum"], xs[1]["minimum"]]
-    point_hi = [xs[0]["maximum"], xs[1]["maximum"]]
-    w = defs["width"]
-    lo = np.array(point_lo * 3 + [w["minimum"]] * 2, float)
-    hi = np.array(point_hi * 3 + [w["maximum"]] * 2, float)
-    return lo, hi
-
-
-def _is_number(v: Any) -> bool:
-    return type(v) in (int, float)
-
-
-def _segments_valid(doc: dict, version: int) -> bool:
-    """Whether every segment of a strokes document passes the schema's segment rules, checked
-    all at once with numpy: JSON Schema in Python costs ~50 µs a segment, and a glyph has
-    hundreds. The strokes' own rules too (a non-empty segment list; a glyph index ≥ 0). False on
-    anything irregular or extra (a key calli does not write), so that the schema itself then
-    reads the whole document and names the problem."""
-    strokes = doc.get("strokes")
-    if type(strokes) is not list:
-        return False
-    rows = []
-    for st in strokes:
-        if type(st) is not dict or not st.keys() <= _STROKE_KEYS:
-            return False  # anything more than calli writes: the schema reads all of it
-        segs = st.get("segments")
-        if type(segs) is not list or not segs:
-            return False
-        if "glyph" in st and not (type(st["glyph"]) is int and st["glyph"] >= 0):
-            return False
-        for g in segs:
-            if type(g) is not dict or g.keys() != _SEGMENT_KEY_SET:
-                return False
-            row = (
-                [*g["p0"], *g["p1"], *g["p2"], g["w0"], g["w1"]]
-                if all(type(g[k]) is list and len(g[k]) == 2 for k in _SEGMENT_KEYS[:3])
-                else None
-            )
-            if row is None or not all(_is_number(v) for v in row):
-                return False
-            rows.append(row)
-    if not rows:
-        return True
-    a = np.array(rows, float)
-    lo, hi = _segment_bounds(version)
-    return bool(((a >= lo) & (a <= hi)).all())
-
-
 def _one_segment_each(doc: dict) -> dict:
     """The document cut to its first stroke's first segment, for the rest of the schema (every
     stroke has passed the stroke rules: segments, and a glyph index if any)."""
     first = doc["strokes"][:1]
     return dict(doc, strokes=[dict(st, segments=st["segments"][:1]) for st in first])
+
+
+def _one_pose_each(doc: dict) -> dict:
+    """The document cut to its first stroke's first pose (every stroke has passed the pose and
+    stroke rules)."""
+    first = doc["strokes"][:1]
+    return dict(doc, strokes=[dict(st, points=st["points"][:1]) for st in first])
 
 
 def validate(doc: Any) -> tuple[str, int]:
@@ -186,16 +133,23 @@ def validate(doc: Any) -> tuple[str, int]:
             f"{fmt} v{version} was written by a newer calli; this calli {__version__} reads up to "
             f"v{CURRENT[fmt]}: upgrade calli"
         )
-    if fmt == STROKES and _segments_valid(doc, version):
+    small = doc  # what the non-finite walk and the schema still have to read
+    if fmt == STROKES and segments_regular(doc, version):
         # every segment has passed its rules (finite, in bounds) and the strokes hold nothing
         # else: the rest of the checks need only the first stroke's first segment
-        doc = _one_segment_each(doc)
-    bad = _non_finite(doc, [])
+        small = _one_segment_each(doc)
+    elif fmt == TRAJECTORY and poses_regular(doc, version):
+        small = _one_pose_each(doc)  # the same for the poses
+    bad = _non_finite(small, [])
     if bad is not None:
         raise FormatError(
             "must be a finite number (NaN and infinity are not allowed)", json_path(bad)
         )
-    errors = sorted(_validator(fmt, version).iter_errors(doc), key=lambda e: list(e.absolute_path))
+    if version == CURRENT[fmt] and regular(doc, fmt, version):
+        return fmt, version  # every rule checked without JSON Schema (calli.formats.regular)
+    errors = sorted(
+        _validator(fmt, version).iter_errors(small), key=lambda e: list(e.absolute_path)
+    )
     if errors:
         # The deepest error on the first bad path says the most.
         first = errors[0]
