@@ -45,7 +45,9 @@ def _plain_values_without_pydantic() -> None:
 
     from typer import core
 
-    built = core._TyperParameter.get_runtime_param
+    built = getattr(getattr(core, "_TyperParameter", None), "get_runtime_param", None)
+    if built is None:  # another typer than the 0.29 this reads: leave it as it is
+        return
     whole, decimal = re.compile(r"-?[0-9]+"), re.compile(r"-?[0-9]+(\.[0-9]+)?")
 
     def plain(desc, value):
@@ -76,7 +78,10 @@ def _plain_values_without_pydantic() -> None:
             many = param.multiple or param.nargs == -1
             if value is None:  # as typer's RuntimeParam.coerce, without building the adapter
                 return () if many else None
-            v = plain(param.type_descriptor, value) if not many and param.nargs == 1 else None
+            try:
+                v = plain(param.type_descriptor, value) if not many and param.nargs == 1 else None
+            except AttributeError:  # typer's internals moved: its own adapter decides
+                v = None
             return v if v is not None else built(param).coerce(value, param=param, ctx=ctx)
 
     core._TyperParameter.get_runtime_param = lambda self: Plain
