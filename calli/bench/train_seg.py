@@ -1,11 +1,12 @@
 """Training the learned segmentation (:mod:`calli.decompose.learned_seg`).
 
-The same training glyphs as the learned order (:mod:`calli.bench.train_order`): the
-``train_5000`` characters in AR PL KaitiM GB (and AR PL UKai where the outlines agree), each
-render augmented once. The skeleton runs with recording hooks that keep, for every junction
-branch pair and every corner, its features and its label from the GT medians; two MLPs (one per
-decision) learn them with a logistic loss. The examples are cached and every epoch is
-checkpointed, so ``resume`` continues a stopped run.
+The first ``glyphs`` characters of ``train_5000`` (at most ``VALIDATION_START``: characters
+4000–4999 are the fixed validation slice, ``scripts/learned_val.py``, never trained on) in AR PL
+KaitiM GB (and AR PL UKai where the outlines agree), each render augmented once (as
+:mod:`calli.bench.train_order` does). The skeleton runs with recording hooks that keep, for
+every spur candidate, junction branch pair and corner, its features and its label from the GT
+medians; three MLPs (one per decision) learn them with a logistic loss. The examples are cached
+and every epoch is checkpointed, so ``resume`` continues a stopped run.
 """
 
 from __future__ import annotations
@@ -17,11 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+#: train_5000 characters from here on are the validation slice: never trained on.
+VALIDATION_START = 4000
+WEIGHTS = "seg-v2"
+
 
 @dataclass(frozen=True)
 class SegConfig:
     manifest: str = "train_5000"
-    glyphs: int = 800
+    glyphs: int = 4000
     ukai_share: float = 0.3
     seed: int = 1
     hidden: int = 64
@@ -38,15 +43,18 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     from calli.decompose import learned_seg
     from calli.decompose.preprocess import prepare
     from calli.decompose.skeleton import decompose_skeleton
+    from calli.errors import UsageError
     from calli.resources import data_dir
     from calli.sources import FONTS, ensure_font, hanzi_writer_dir
 
     chars = (data_dir() / "manifests" / f"{cfg.manifest}.txt").read_text("utf-8").split()
+    if cfg.glyphs > VALIDATION_START:
+        raise UsageError(f"at most {VALIDATION_START} training characters (the rest validate)")
     chars = chars[: cfg.glyphs]
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     rng = np.random.default_rng(cfg.seed)
     fonts = {k: ensure_font(k) for k in ("kaiti", "ukai")}
-    rows: dict[str, list] = {"junction": [], "corner": []}
+    rows: dict[str, list] = {"junction": [], "corner": [], "spur": []}
     n_glyphs, t0 = 0, time.time()
     for k, ch in enumerate(chars):
         for key in ["kaiti"] + (["ukai"] if rng.random() < cfg.ukai_share else []):
@@ -62,7 +70,7 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
             for kind in rows:
                 rows[kind] += got[kind]
             n_glyphs += 1
-        if (k + 1) % 200 == 0:
+        if (k + 1) % 250 == 0:
             log(f"{k + 1}/{len(chars)} characters, {n_glyphs} glyphs, {time.time() - t0:.0f} s")
     out = {"stats": np.array([n_glyphs, time.time() - t0])}
     for kind, rr in rows.items():
@@ -79,9 +87,10 @@ def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, 
     val = rng.random(len(y)) < 0.1
     plain, dims, acc = fit(x, y, val, cfg, rng, ckpt, resume, log, name, log_every=5)
     arrays = {f"{name}.{k}": v for k, v in plain.items()}
-    # The rules' own decision is a feature: how often they already agree with the labels.
-    rule_col = 11  # the rules' decision, in both feature sets
-    rule_acc = float(np.mean((x[val, rule_col] > 0.5) == (y[val] > 0.5)))
+    # The rules' own decision is a feature: how often they already agree with the labels (the
+    # rules never drop a spur).
+    rule = x[val, 11] > 0.5 if name != "spur" else np.zeros(int(val.sum()), bool)
+    rule_acc = float(np.mean(rule == (y[val] > 0.5)))
     scores = {"held_out_accuracy": round(acc, 4), "rules_accuracy": round(rule_acc, 4)}
     return arrays, {"dims": dims, "rows": len(y), "positives": float(y.mean()), **scores}
 
@@ -97,23 +106,26 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     data = cached_examples(out_dir, resume, lambda: examples(cfg, log), log)
     t0 = time.time()
     arrays, info = {}, {}
-    for name in ("junction", "corner"):
+    for name in ("spur", "junction", "corner"):
         a, i = fit_mlp(
             data[f"{name}.x"], data[f"{name}.y"], cfg, out_dir / f"{name}.pt", resume, log, name
         )
         arrays.update(a)
         info[name] = i
         log(f"{name}: {i}")
-    weights = out_dir / "seg-v1.safetensors"
+    weights = out_dir / f"{WEIGHTS}.safetensors"
     save_file(arrays, str(weights))
     card = {
         "format": "calli.seg-model",
-        "version": 1,
+        "version": 2,
         "config": asdict(cfg),
-        "model": {"kind": "two MLPs over junction-pair and corner features", "inference": "numpy"},
+        "model": {
+            "kind": "three MLPs over spur, junction-pair and corner features",
+            "inference": "numpy",
+        },
         "data": {
             "manifest": cfg.manifest,
-            "characters": cfg.glyphs,
+            "characters": f"the first {cfg.glyphs} (validation: {VALIDATION_START}-4999)",
             "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces",
             "fonts": ["AR PL KaitiM GB", "AR PL UKai CN (where outline IoU >= 0.97)"],
             "augmentation": "as calli.bench.train_order._augment",

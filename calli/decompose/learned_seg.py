@@ -29,6 +29,11 @@ WEIGHTS_NAME = "seg-v1"
 WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
+N_SPUR = 17
+#: Junction branches to a free end shorter than this many radii are spur candidates.
+SPUR_MAX_K = 6.0
+#: The spur model's probability above which a candidate is dropped.
+SPUR_P = 0.5
 LABEL_TOL = 1.6
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
@@ -172,6 +177,97 @@ def corner_candidates(pts, eps, min_piece):
     return vs, cumulative_length(pts), _rule_cut_indices(pts, eps, min_piece), min_piece / 2.0
 
 
+def spur_candidates(g, dt) -> list[tuple[tuple[int, int], np.ndarray]]:
+    """Per branch from a junction (≥ 3 branches) to a free end, shorter than ``SPUR_MAX_K``
+    radii: (half-edge at the junction, its features). Such a branch is a stroke (a 点, the
+    start of a 竖) or an overshoot the spur pruning left (the shoulder of a 横折, a brush head
+    at a corner)."""
+    from calli.decompose.polyline import direction, path_length, radius_at
+
+    deg = g.degrees()
+    out = []
+    for n, hes in enumerate(g.half_edges()):
+        if len(hes) < 3:
+            continue
+        r = max(radius_at(dt, g.centre[n]), 1.0)
+        lines = [_away_pts(g, he) for he in hes]
+        lens = [path_length(p) for p in lines]
+        dirs = [direction(p, r) for p in lines]
+        far = [g.edges[he[0]].v if he[1] == 0 else g.edges[he[0]].u for he in hes]
+        for i, he in enumerate(hes):
+            if deg[far[i]] != 1 or lens[i] >= SPUR_MAX_K * r:
+                continue
+            others = [k for k in range(len(hes)) if k != i]
+            turn_to = [_turn(dirs[i], dirs[k]) for k in others]
+            through = min(_turn(dirs[a], dirs[b]) for a in others for b in others if a < b)
+            pts = lines[i]
+            widths = np.array([radius_at(dt, p) for p in pts[:: max(1, len(pts) // 6)]])
+            tip = radius_at(dt, pts[-1])
+            x = [
+                lens[i] / r / SPUR_MAX_K,
+                lens[i] / WORK,
+                r / 10.0,
+                len(hes) / 4.0,
+                tip / r,
+                float(widths.mean()) / r,
+                float(widths.min()) / r,
+                min(turn_to) / 180.0,
+                max(turn_to) / 180.0,
+                through / 180.0,
+                *dirs[i],
+                float(np.hypot(*(pts[-1] - pts[0]))) / max(lens[i], 1e-6),
+                min(min(lens[k] for k in others), 200.0) / WORK,
+                float(sum(deg[far[k]] == 1 for k in others)),
+                g.centre[n][0] / WORK,
+                g.centre[n][1] / WORK,
+            ]
+            out.append((he, np.array(x)))
+    return out
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> float:
+    """Degrees turned going from a branch with direction ``a`` on into one with ``b``."""
+    return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
+
+
+def drop_spurs(g, dt, w) -> None:
+    """Kill the junction branches the spur model calls overshoots (p > ``SPUR_P``), at most
+    all but two of a junction's branches, surest first (no-op for weights with no spur model)."""
+    if "spur.w0" not in w:
+        return
+    cands = spur_candidates(g, dt)
+    if not cands:
+        return
+    p = 1.0 / (1.0 + np.exp(-mlp(np.array([x for _, x in cands]), w, "spur.")))
+    deg = g.degrees()
+    for k in np.argsort(-p):
+        e = g.edges[cands[k][0][0]]
+        node = e.u if cands[k][0][1] == 0 else e.v
+        if p[k] > SPUR_P and deg[node] > 2:
+            e.alive = False
+            deg[e.u] -= 1
+            deg[e.v] -= 1
+
+
+def spur_label(g, he, dense, r: float, ids: dict) -> float:
+    """1 for an overshoot: the branch's free tip lies far from every GT median, or the GT stroke
+    it follows also runs along two other branches of its junction (the shoulder of a 横折: the
+    stroke comes in, overshoots and turns); 0 for a stroke or a stroke's end (its tip on a
+    median, its GT stroke on at most one other branch); nan in between (not trained on).
+    ``ids``: the GT stroke of each half-edge at the junction (-1: none)."""
+    from calli.decompose.polyline import path_length
+
+    pts = _away_pts(g, he)
+    d_tip = min(float(t.query(pts[-1])[0]) for t in dense)
+    length = path_length(pts)
+    shared = sum(1 for h, k in ids.items() if h != he and k == ids[he] and k >= 0)
+    if d_tip > max(1.5 * r, 0.5 * length) or (ids[he] >= 0 and shared >= 2):
+        return 1.0
+    if ids[he] >= 0 and d_tip < max(1.0 * r, 0.25 * length):
+        return 0.0
+    return math.nan
+
+
 # --------------------------------------------------------------------------- model
 
 
@@ -197,6 +293,7 @@ def learned_pair(w):
     from calli.decompose.polyline import path_length
 
     def pair(g, dt) -> dict:
+        drop_spurs(g, dt, w)
         link: dict = {}
         for _n, hes in enumerate(g.half_edges()):
             if len(hes) == 2:
@@ -283,14 +380,32 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
     """
     from scipy.spatial import cKDTree
 
+    from calli.decompose.polyline import radius_at
     from calli.decompose.skeleton import split_by_grammar
     from calli.decompose.skeleton_graph import pair_branches
     from calli.geometry import resample_polyline
 
     dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
-    rows = {"junction": [], "corner": []}
+    rows = {"junction": [], "corner": [], "spur": []}
 
     def pair(g, dt):
+        # Spurs first, and those the GT calls overshoots go, as decoding drops them.
+        deg = g.degrees()
+        ids_at: dict = {}  # node → {half-edge: GT stroke}
+        for node, hes, _dirs, r, _rule in junctions(g, dt):
+            tol = LABEL_TOL * max(r, r_scale)
+            ids_at[node] = {he: _which(_branch_points(g, he, r), dense, tol) for he in hes}
+        for he, x in spur_candidates(g, dt):
+            e = g.edges[he[0]]
+            node = e.u if he[1] == 0 else e.v
+            r = max(radius_at(dt, g.centre[node]), r_scale)
+            y = spur_label(g, he, dense, r, ids_at[node])
+            if not math.isnan(y):
+                rows["spur"].append((x, y))
+                if y > 0.5 and deg[node] > 2:
+                    e.alive = False
+                    deg[e.u] -= 1
+                    deg[e.v] -= 1
         for node, hes, dirs, r, rule in junctions(g, dt):
             tol = LABEL_TOL * max(r, r_scale)
             ids = [_which(_branch_points(g, he, r), dense, tol) for he in hes]
