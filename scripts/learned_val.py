@@ -1,10 +1,11 @@
 """Validate decomposers on training-manifest characters that no model was trained on.
 
-The models train on the first 800 (segmentation) and 1,200 (order) characters of
-train_5000; this takes characters [START, START + N) of the same manifest (never a benchmark
-character), drawn in AR PL KaitiM GB without augmentation, and prints count-exact, glyph-exact
-and the error census per spec. Thresholds of the learned method are chosen here, never on a
-benchmark set.
+The models train on the first 4,000 (segmentation, ``calli.bench.train_seg.VALIDATION_START``)
+and 1,200 (order) characters of train_5000; this takes characters [START, START + N) of the
+same manifest (never a benchmark character; by default 4000–4099), drawn in AR PL KaitiM GB
+without augmentation, and prints count-exact, glyph-exact and the error census per spec. The
+segmentation's decoding thresholds are chosen on 4200–4399 (``scripts/seg_sweep.py``), never
+on a benchmark set.
 
     python scripts/learned_val.py [--start 4000] [--n 150] SPEC...
 """

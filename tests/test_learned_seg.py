@@ -36,3 +36,35 @@ def test_corner_rows_label_a_turn_between_two_strokes():
     assert rows["corner"], "the corner was seen"
     assert all(len(x) == learned_seg.N_CORNER for x, _ in rows["corner"])
     assert max(y for _, y in rows["corner"]) == 1.0
+
+
+def _shoulder_mask():
+    """A 横折 whose 横 overshoots the corner (the brush's shoulder), and a short 竖 hanging from
+    the middle of the 横 (a stroke of its own)."""
+    m = np.zeros((256, 256), bool)
+    m[40:54, 40:216] = True  # 横, on past the corner
+    m[40:220, 176:190] = True  # 折, down from x = 183
+    m[54:90, 100:114] = True  # a short 竖 from the 横's middle
+    return m
+
+
+_SHOULDER_GT = [
+    np.array([[40.0, 47], [183, 47], [183, 219]]),  # 横折
+    np.array([[107.0, 47], [107, 89]]),  # the short 竖
+]
+
+
+def test_spur_labels_an_overshoot_and_keeps_a_stroke():
+    pair, split, rows = learned_seg.recorders(_SHOULDER_GT, 2.0)
+    decompose_skeleton(_shoulder_mask(), pair=pair, split=split)
+    assert all(len(x) == learned_seg.N_SPUR for x, _ in rows["spur"])
+    # the candidates' lengths (column 0: length / (SPUR_MAX_K radii)) and labels
+    by_len = sorted((x[0], y) for x, y in rows["spur"])
+    assert [y for _, y in by_len] == [1.0, 0.0]  # the overshoot is short, the 竖 is a stroke
+
+
+def test_best_matching_takes_the_most_likely_pairs():
+    gain = {(0, 1): 1.0, (2, 3): 0.5, (0, 2): 1.2, (1, 3): -1.0}
+    assert learned_seg.best_matching(4, gain) == [(0, 1), (2, 3)]  # 1.5 beats 1.2 alone
+    assert learned_seg.best_matching(3, {(0, 1): -1.0, (1, 2): 0.5}) == [(1, 2)]
+    assert learned_seg.best_matching(3, {(0, 1): -1.0}) == []

@@ -25,7 +25,7 @@ import numpy as np
 from calli.decompose.learned import mlp
 from calli.errors import InputError
 
-WEIGHTS_NAME = "seg-v1"
+WEIGHTS_NAME = "seg-v2"
 WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
@@ -230,8 +230,8 @@ def _turn(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
 
 
-def drop_spurs(g, dt, w) -> None:
-    """Kill the junction branches the spur model calls overshoots (p > ``SPUR_P``), at most
+def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> None:
+    """Kill the junction branches the spur model calls overshoots (p > ``spur_p``), at most
     all but two of a junction's branches, surest first (no-op for weights with no spur model)."""
     if "spur.w0" not in w:
         return
@@ -243,7 +243,7 @@ def drop_spurs(g, dt, w) -> None:
     for k in np.argsort(-p):
         e = g.edges[cands[k][0][0]]
         node = e.u if cands[k][0][1] == 0 else e.v
-        if p[k] > SPUR_P and deg[node] > 2:
+        if p[k] > spur_p and deg[node] > 2:
             e.alive = False
             deg[e.u] -= 1
             deg[e.v] -= 1
@@ -287,13 +287,14 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
     return load_file(str(p))
 
 
-def learned_pair(w):
-    """A ``pair(g, dt)`` for :func:`decompose_skeleton`: greedy by the model's probability."""
+def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P):
+    """A ``pair(g, dt)`` for :func:`decompose_skeleton`: drop the spurs, then at each junction
+    the most likely pairing under the model, the rules' pairs favoured by ``sure`` (log-odds)."""
 
     from calli.decompose.polyline import path_length
 
     def pair(g, dt) -> dict:
-        drop_spurs(g, dt, w)
+        drop_spurs(g, dt, w, spur_p)
         link: dict = {}
         for _n, hes in enumerate(g.half_edges()):
             if len(hes) == 2:
@@ -305,17 +306,16 @@ def learned_pair(w):
                 [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
             )
             p = mlp(x, w, "junction.")
+            # The rules' pairs are favoured by ``sure``, the others held back by as much: a
+            # pair goes against the rules only where the model is that sure.
+            gain = {
+                (i, j): s + (sure if rule.get(hes[i]) == hes[j] else -sure)
+                for s, (i, j) in zip(p, cand, strict=True)
+            }
             used: set[int] = set()
-            # The rules' pairs stand unless the model is sure they are wrong …
-            for s, (i, j) in zip(p, cand, strict=True):
-                if rule.get(hes[i]) == hes[j] and s > -SURE:
-                    used |= {i, j}
-                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
-            # … and the model adds the pairs it is sure of among the branches left.
-            for s, (i, j) in sorted(zip(p, cand, strict=True), key=lambda t: -t[0]):
-                if s > SURE and i not in used and j not in used:
-                    used |= {i, j}
-                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
+            for i, j in best_matching(len(hes), gain):
+                used |= {i, j}
+                link[hes[i]], link[hes[j]] = hes[j], hes[i]
             # A branch shorter than STUB_K radii is no stroke of its own: it continues into
             # the free branch it turns least into, whatever the model said.
             for i in range(len(hes)):
@@ -331,7 +331,34 @@ def learned_pair(w):
     return pair
 
 
-def learned_split(w):
+def best_matching(n: int, gain: dict[tuple[int, int], float]) -> list[tuple[int, int]]:
+    """The pairs (i < j) of ``n`` branches, each branch in at most one, of greatest total gain,
+    taking only pairs of positive gain (the most likely pairing when ``gain`` are log-odds)."""
+
+    def best(free: tuple[int, ...]) -> tuple[float, list]:
+        if len(free) < 2:
+            return 0.0, []
+        i, rest = free[0], free[1:]
+        top = best(rest)  # i left alone
+        for k, j in enumerate(rest):
+            g = gain.get((i, j), 0.0)
+            if g > 0:
+                sub = best(rest[:k] + rest[k + 1 :])
+                if g + sub[0] > top[0]:
+                    top = (g + sub[0], [(i, j), *sub[1]])
+        return top
+
+    if n > 8:  # a rare knot: greedy
+        out, used = [], set()
+        for (i, j), g in sorted(gain.items(), key=lambda t: -t[1]):
+            if g > 0 and i not in used and j not in used:
+                used |= {i, j}
+                out.append((i, j))
+        return out
+    return best(tuple(range(n)))[1]
+
+
+def learned_split(w, sure: float = SURE):
     """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where p > ½."""
     import itertools
 
@@ -346,19 +373,29 @@ def learned_split(w):
         )
         p = mlp(x, w, "corner.")
         rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
-        keep = [(s > -SURE) if r else (s > SURE) for s, r in zip(p, rule, strict=True)]
+        keep = [(s > -sure) if r else (s > sure) for s, r in zip(p, rule, strict=True)]
         cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
         return [pts[i : j + 1] for i, j in itertools.pairwise(cuts) if j > i]
 
     return split
 
 
-def decompose(mask: np.ndarray, path: str | None = None):
-    """:func:`decompose_skeleton` with the learned pairing and cuts."""
+def decompose(
+    mask: np.ndarray,
+    path: str | None = None,
+    sure: float = SURE,
+    spur_p: float = SPUR_P,
+    corner_sure: float | None = None,
+):
+    """:func:`decompose_skeleton` with the learned spurs, pairing and cuts (``sure``: how sure
+    the junction model must be to overrule the rules; ``corner_sure`` the corner model, by
+    default the same)."""
     from calli.decompose.skeleton import decompose_skeleton
 
     w = load(path)
-    return decompose_skeleton(mask, pair=learned_pair(w), split=learned_split(w))
+    pair = learned_pair(w, sure, spur_p)
+    split = learned_split(w, sure if corner_sure is None else corner_sure)
+    return decompose_skeleton(mask, pair=pair, split=split)
 
 
 # --------------------------------------------------------------------------- labels

@@ -1,0 +1,64 @@
+"""Choose the learned segmentation's decoding thresholds on held-out training characters.
+
+Characters [START, START + N) of train_5000 (default 4200–4399: inside the validation slice
+4000–4999 that no segmentation model trains on, and apart from the 4000–4099 that
+``scripts/learned_val.py`` reports), drawn in AR PL KaitiM GB. For every combination of the
+knobs, the learned segmentation runs with the shared finish (no fit, no order: count only) and
+the count-exact share and the census are printed.
+
+    python scripts/seg_sweep.py [--start 4200] [--n 200] [--weights W] \
+        [--sure 0 1 2] [--corner-sure 0 1 2] [--spur-p 0.3 0.5 0.7] [--prune 40 80 120]
+"""
+
+import argparse
+import itertools
+
+import numpy as np
+
+from calli.bench import build as kb
+from calli.bench import percharacter
+from calli.decompose import learned_seg
+from calli.decompose.finish import FinishRecipe, finish
+from calli.decompose.preprocess import prepare
+from calli.decompose.spec import DecomposeSpec
+from calli.resources import data_dir
+from calli.sources import ensure_font, hanzi_writer_dir
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--start", type=int, default=4200)
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--weights", default=None)
+    ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
+    ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
+    ap.add_argument("--spur-p", type=float, nargs="+", default=[learned_seg.SPUR_P])
+    ap.add_argument("--prune", type=int, nargs="+", default=[learned_seg.PRUNE_PX])
+    a = ap.parse_args()
+    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
+    chars = chars[a.start : a.start + a.n]
+    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
+    font = ensure_font("kaiti")
+    spec = DecomposeSpec("learned", fit=False)
+    glyphs = []
+    for ch in chars:
+        grey = kb.render_char(font, ch, kb.SIZE_PX) / 255.0
+        glyphs.append((prepare(grey), [kb.to_px(m) for m in hw[ch]["medians"]], grey.shape))
+    print("sure corner spur_p prune count-exact merged split missed extra")
+    for sure, c_sure, spur_p, prune in itertools.product(a.sure, a.corner_sure, a.spur_p, a.prune):
+        rows = []
+        for prep, meds, shape in glyphs:
+            props = learned_seg.decompose(prep.mask, a.weights, sure, spur_p, c_sure)
+            out = finish(list(props), prep, spec, FinishRecipe(prune_px=prune))
+            rows.append(percharacter.evaluate(out, meds, shape))
+        ce = 100 * np.mean([r["count_exact"] for r in rows])
+        census = [sum(r[k] for r in rows) for k in ("merged", "split", "missed", "extra")]
+        print(
+            f"{sure:4.1f} {c_sure if c_sure is not None else sure:6.1f} {spur_p:6.2f} {prune:5d}"
+            f" {ce:10.1f}% " + " ".join(f"{c:5d}" for c in census),
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
