@@ -1,6 +1,7 @@
 """Learned segmentation: labels from the ground truth, features, and decoding hooks."""
 
 import numpy as np
+import pytest
 
 from calli.decompose import learned_seg
 from calli.decompose.skeleton import decompose_skeleton
@@ -68,3 +69,20 @@ def test_best_matching_takes_the_most_likely_pairs():
     assert learned_seg.best_matching(4, gain) == [(0, 1), (2, 3)]  # 1.5 beats 1.2 alone
     assert learned_seg.best_matching(3, {(0, 1): -1.0, (1, 2): 0.5}) == [(1, 2)]
     assert learned_seg.best_matching(3, {(0, 1): -1.0}) == []
+
+
+@pytest.mark.parametrize(("char", "n_strokes"), [("劳", 7), ("寄", 11), ("谊", 10)])
+def test_shipped_model_drops_the_shoulder_of_a_turn(char, n_strokes):
+    """Validation characters (train_5000 4000-4099, never trained on) whose 横折 shoulders
+    came out as strokes of their own with seg-v1 (no spur model)."""
+    from calli.bench import build as kb
+    from calli.decompose.methods import make
+    from calli.errors import CalliError
+    from calli.sources import ensure_font
+
+    try:
+        font = ensure_font("kaiti")
+    except CalliError:
+        pytest.skip("no AR PL KaitiM GB")
+    grey = kb.render_char(font, char, kb.SIZE_PX) / 255.0
+    assert len(make("learned+fit+rules")(grey, char=char).strokes) == n_strokes
