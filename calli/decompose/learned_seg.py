@@ -34,6 +34,9 @@ N_SPUR = 17
 SPUR_MAX_K = 6.0
 #: The spur model's probability above which a candidate is dropped.
 SPUR_P = 0.5
+#: Where a dropped spur was a turning stroke's shoulder, the corner moves this much of the way to
+#: its tip (0: stays at the junction).
+SHOULDER_K = 0.6
 LABEL_TOL = 1.6
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
@@ -230,7 +233,7 @@ def _turn(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
 
 
-def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> None:
+def drop_spurs(g, dt, w, spur_p: float = SPUR_P, shoulder_k: float = SHOULDER_K) -> None:
     """Kill the junction branches the spur model calls overshoots (p > ``spur_p``), at most
     all but two of a junction's branches, surest first (no-op for weights with no spur model)."""
     if "spur.w0" not in w:
@@ -240,6 +243,7 @@ def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> None:
         return
     p = 1.0 / (1.0 + np.exp(-mlp(np.array([x for _, x in cands]), w, "spur.")))
     deg = g.degrees()
+    tips: dict[int, np.ndarray] = {}
     for k in np.argsort(-p):
         e = g.edges[cands[k][0][0]]
         node = e.u if cands[k][0][1] == 0 else e.v
@@ -247,6 +251,29 @@ def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> None:
             e.alive = False
             deg[e.u] -= 1
             deg[e.v] -= 1
+            tips[node] = _away_pts(g, cands[k][0])[-1]
+    for node, tip in tips.items():
+        if deg[node] == 2 and shoulder_k > 0:
+            _move_corner(g, dt, node, tip, shoulder_k)
+
+
+def _move_corner(g, dt, node: int, tip: np.ndarray, k: float) -> None:
+    """Where the two branches left at a node turn (a 横折 whose shoulder was a spur), move the
+    node ``k`` of the way to the spur's tip, so the turning stroke draws the shoulder's ink."""
+    from calli.decompose.polyline import direction, radius_at
+    from calli.decompose.skeleton import CORNER_DEG
+
+    hes = g.half_edges()[node]
+    r = max(radius_at(dt, g.centre[node]), 1.0)
+    a, b = (direction(_away_pts(g, he), r) for he in hes)
+    if _turn(a, b) < CORNER_DEG:
+        return  # the stroke goes straight through: its spur was a brush head, not a shoulder
+    at = g.centre[node] + k * (tip - g.centre[node])
+    g.centre[node] = at
+    for i, end in hes:
+        e = g.edges[i]
+        e.pts = e.pts.copy()
+        e.pts[0 if end == 0 else -1] = at
 
 
 def spur_label(g, he, dense, r: float, ids: dict) -> float:
