@@ -29,9 +29,9 @@ class SegConfig:
     glyphs: int = 4000
     ukai_share: float = 0.3
     seed: int = 1
-    hidden: int = 64
+    hidden: int = 128
     layers: int = 2
-    epochs: int = 40
+    epochs: int = 60
     batch: int = 256
     lr: float = 2e-3
     weight_decay: float = 1e-4

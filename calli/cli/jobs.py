@@ -103,7 +103,7 @@ def train_seg(
         "runs/seg"
     ),
     glyphs: Annotated[int, typer.Option("--glyphs", min=10, help="train_5000 characters.")] = 4000,
-    epochs: Annotated[int, typer.Option("--epochs", min=1)] = 40,
+    epochs: Annotated[int, typer.Option("--epochs", min=1)] = 60,
     seed: Annotated[int, typer.Option("--seed")] = 1,
     resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
 ) -> None:

@@ -41,7 +41,7 @@ LABEL_TOL = 1.6
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
 #: How sure (|logit|) the model must be to overrule the rules' decision.
-SURE = 2.0
+SURE = 1.0
 #: The finish drops strokes that add fewer own ink px than this (stubs left at junctions).
 PRUNE_PX = 80
 
