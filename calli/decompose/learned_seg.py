@@ -25,15 +25,23 @@ import numpy as np
 from calli.decompose.learned import mlp
 from calli.errors import InputError
 
-WEIGHTS_NAME = "seg-v1"
+WEIGHTS_NAME = "seg-v2"
 WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
+N_SPUR = 17
+#: Junction branches to a free end shorter than this many radii are spur candidates.
+SPUR_MAX_K = 6.0
+#: The spur model's probability above which a candidate is dropped.
+SPUR_P = 0.5
+#: Where a dropped spur was a turning stroke's shoulder, the corner moves this much of the way to
+#: its tip (0: stays at the junction).
+SHOULDER_K = 0.6
 LABEL_TOL = 1.6
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
 #: How sure (|logit|) the model must be to overrule the rules' decision.
-SURE = 2.0
+SURE = 1.0
 #: The finish drops strokes that add fewer own ink px than this (stubs left at junctions).
 PRUNE_PX = 80
 
@@ -172,6 +180,121 @@ def corner_candidates(pts, eps, min_piece):
     return vs, cumulative_length(pts), _rule_cut_indices(pts, eps, min_piece), min_piece / 2.0
 
 
+def spur_candidates(g, dt) -> list[tuple[tuple[int, int], np.ndarray]]:
+    """Per branch from a junction (≥ 3 branches) to a free end, shorter than ``SPUR_MAX_K``
+    radii: (half-edge at the junction, its features). Such a branch is a stroke (a 点, the
+    start of a 竖) or an overshoot the spur pruning left (the shoulder of a 横折, a brush head
+    at a corner)."""
+    from calli.decompose.polyline import direction, path_length, radius_at
+
+    deg = g.degrees()
+    out = []
+    for n, hes in enumerate(g.half_edges()):
+        if len(hes) < 3:
+            continue
+        r = max(radius_at(dt, g.centre[n]), 1.0)
+        lines = [_away_pts(g, he) for he in hes]
+        lens = [path_length(p) for p in lines]
+        dirs = [direction(p, r) for p in lines]
+        far = [g.edges[he[0]].v if he[1] == 0 else g.edges[he[0]].u for he in hes]
+        for i, he in enumerate(hes):
+            if deg[far[i]] != 1 or lens[i] >= SPUR_MAX_K * r:
+                continue
+            others = [k for k in range(len(hes)) if k != i]
+            turn_to = [_turn(dirs[i], dirs[k]) for k in others]
+            through = min(_turn(dirs[a], dirs[b]) for a in others for b in others if a < b)
+            pts = lines[i]
+            widths = np.array([radius_at(dt, p) for p in pts[:: max(1, len(pts) // 6)]])
+            tip = radius_at(dt, pts[-1])
+            x = [
+                lens[i] / r / SPUR_MAX_K,
+                lens[i] / WORK,
+                r / 10.0,
+                len(hes) / 4.0,
+                tip / r,
+                float(widths.mean()) / r,
+                float(widths.min()) / r,
+                min(turn_to) / 180.0,
+                max(turn_to) / 180.0,
+                through / 180.0,
+                *dirs[i],
+                float(np.hypot(*(pts[-1] - pts[0]))) / max(lens[i], 1e-6),
+                min(min(lens[k] for k in others), 200.0) / WORK,
+                float(sum(deg[far[k]] == 1 for k in others)),
+                g.centre[n][0] / WORK,
+                g.centre[n][1] / WORK,
+            ]
+            out.append((he, np.array(x)))
+    return out
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> float:
+    """Degrees turned going from a branch with direction ``a`` on into one with ``b``."""
+    return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
+
+
+def drop_spurs(g, dt, w, spur_p: float = SPUR_P, shoulder_k: float = SHOULDER_K) -> None:
+    """Kill the junction branches the spur model calls overshoots (p > ``spur_p``), at most
+    all but two of a junction's branches, surest first (no-op for weights with no spur model)."""
+    if "spur.w0" not in w:
+        return
+    cands = spur_candidates(g, dt)
+    if not cands:
+        return
+    p = 1.0 / (1.0 + np.exp(-mlp(np.array([x for _, x in cands]), w, "spur.")))
+    deg = g.degrees()
+    tips: dict[int, np.ndarray] = {}
+    for k in np.argsort(-p):
+        e = g.edges[cands[k][0][0]]
+        node = e.u if cands[k][0][1] == 0 else e.v
+        if p[k] > spur_p and deg[node] > 2:
+            e.alive = False
+            deg[e.u] -= 1
+            deg[e.v] -= 1
+            tips[node] = _away_pts(g, cands[k][0])[-1]
+    for node, tip in tips.items():
+        if deg[node] == 2 and shoulder_k > 0:
+            _move_corner(g, dt, node, tip, shoulder_k)
+
+
+def _move_corner(g, dt, node: int, tip: np.ndarray, k: float) -> None:
+    """Where the two branches left at a node turn (a 横折 whose shoulder was a spur), move the
+    node ``k`` of the way to the spur's tip, so the turning stroke draws the shoulder's ink."""
+    from calli.decompose.polyline import direction, radius_at
+    from calli.decompose.skeleton import CORNER_DEG
+
+    hes = g.half_edges()[node]
+    r = max(radius_at(dt, g.centre[node]), 1.0)
+    a, b = (direction(_away_pts(g, he), r) for he in hes)
+    if _turn(a, b) < CORNER_DEG:
+        return  # the stroke goes straight through: its spur was a brush head, not a shoulder
+    at = g.centre[node] + k * (tip - g.centre[node])
+    g.centre[node] = at
+    for i, end in hes:
+        e = g.edges[i]
+        e.pts = e.pts.copy()
+        e.pts[0 if end == 0 else -1] = at
+
+
+def spur_label(g, he, dense, r: float, ids: dict) -> float:
+    """1 for an overshoot: the branch's free tip lies far from every GT median, or the GT stroke
+    it follows also runs along two other branches of its junction (the shoulder of a 横折: the
+    stroke comes in, overshoots and turns); 0 for a stroke or a stroke's end (its tip on a
+    median, its GT stroke on at most one other branch); nan in between (not trained on).
+    ``ids``: the GT stroke of each half-edge at the junction (-1: none)."""
+    from calli.decompose.polyline import path_length
+
+    pts = _away_pts(g, he)
+    d_tip = min(float(t.query(pts[-1])[0]) for t in dense)
+    length = path_length(pts)
+    shared = sum(1 for h, k in ids.items() if h != he and k == ids[he] and k >= 0)
+    if d_tip > max(1.5 * r, 0.5 * length) or (ids[he] >= 0 and shared >= 2):
+        return 1.0
+    if ids[he] >= 0 and d_tip < max(1.0 * r, 0.25 * length):
+        return 0.0
+    return math.nan
+
+
 # --------------------------------------------------------------------------- model
 
 
@@ -191,12 +314,14 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
     return load_file(str(p))
 
 
-def learned_pair(w):
-    """A ``pair(g, dt)`` for :func:`decompose_skeleton`: greedy by the model's probability."""
+def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P):
+    """A ``pair(g, dt)`` for :func:`decompose_skeleton`: drop the spurs, then at each junction
+    the most likely pairing under the model, the rules' pairs favoured by ``sure`` (log-odds)."""
 
     from calli.decompose.polyline import path_length
 
     def pair(g, dt) -> dict:
+        drop_spurs(g, dt, w, spur_p)
         link: dict = {}
         for _n, hes in enumerate(g.half_edges()):
             if len(hes) == 2:
@@ -208,17 +333,16 @@ def learned_pair(w):
                 [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
             )
             p = mlp(x, w, "junction.")
+            # The rules' pairs are favoured by ``sure``, the others held back by as much: a
+            # pair goes against the rules only where the model is that sure.
+            gain = {
+                (i, j): s + (sure if rule.get(hes[i]) == hes[j] else -sure)
+                for s, (i, j) in zip(p, cand, strict=True)
+            }
             used: set[int] = set()
-            # The rules' pairs stand unless the model is sure they are wrong …
-            for s, (i, j) in zip(p, cand, strict=True):
-                if rule.get(hes[i]) == hes[j] and s > -SURE:
-                    used |= {i, j}
-                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
-            # … and the model adds the pairs it is sure of among the branches left.
-            for s, (i, j) in sorted(zip(p, cand, strict=True), key=lambda t: -t[0]):
-                if s > SURE and i not in used and j not in used:
-                    used |= {i, j}
-                    link[hes[i]], link[hes[j]] = hes[j], hes[i]
+            for i, j in best_matching(len(hes), gain):
+                used |= {i, j}
+                link[hes[i]], link[hes[j]] = hes[j], hes[i]
             # A branch shorter than STUB_K radii is no stroke of its own: it continues into
             # the free branch it turns least into, whatever the model said.
             for i in range(len(hes)):
@@ -234,7 +358,34 @@ def learned_pair(w):
     return pair
 
 
-def learned_split(w):
+def best_matching(n: int, gain: dict[tuple[int, int], float]) -> list[tuple[int, int]]:
+    """The pairs (i < j) of ``n`` branches, each branch in at most one, of greatest total gain,
+    taking only pairs of positive gain (the most likely pairing when ``gain`` are log-odds)."""
+
+    def best(free: tuple[int, ...]) -> tuple[float, list]:
+        if len(free) < 2:
+            return 0.0, []
+        i, rest = free[0], free[1:]
+        top = best(rest)  # i left alone
+        for k, j in enumerate(rest):
+            g = gain.get((i, j), 0.0)
+            if g > 0:
+                sub = best(rest[:k] + rest[k + 1 :])
+                if g + sub[0] > top[0]:
+                    top = (g + sub[0], [(i, j), *sub[1]])
+        return top
+
+    if n > 8:  # a rare knot: greedy
+        out, used = [], set()
+        for (i, j), g in sorted(gain.items(), key=lambda t: -t[1]):
+            if g > 0 and i not in used and j not in used:
+                used |= {i, j}
+                out.append((i, j))
+        return out
+    return best(tuple(range(n)))[1]
+
+
+def learned_split(w, sure: float = SURE):
     """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where p > ½."""
     import itertools
 
@@ -249,19 +400,29 @@ def learned_split(w):
         )
         p = mlp(x, w, "corner.")
         rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
-        keep = [(s > -SURE) if r else (s > SURE) for s, r in zip(p, rule, strict=True)]
+        keep = [(s > -sure) if r else (s > sure) for s, r in zip(p, rule, strict=True)]
         cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
         return [pts[i : j + 1] for i, j in itertools.pairwise(cuts) if j > i]
 
     return split
 
 
-def decompose(mask: np.ndarray, path: str | None = None):
-    """:func:`decompose_skeleton` with the learned pairing and cuts."""
+def decompose(
+    mask: np.ndarray,
+    path: str | None = None,
+    sure: float = SURE,
+    spur_p: float = SPUR_P,
+    corner_sure: float | None = None,
+):
+    """:func:`decompose_skeleton` with the learned spurs, pairing and cuts (``sure``: how sure
+    the junction model must be to overrule the rules; ``corner_sure`` the corner model, by
+    default the same)."""
     from calli.decompose.skeleton import decompose_skeleton
 
     w = load(path)
-    return decompose_skeleton(mask, pair=learned_pair(w), split=learned_split(w))
+    pair = learned_pair(w, sure, spur_p)
+    split = learned_split(w, sure if corner_sure is None else corner_sure)
+    return decompose_skeleton(mask, pair=pair, split=split)
 
 
 # --------------------------------------------------------------------------- labels
@@ -283,14 +444,32 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
     """
     from scipy.spatial import cKDTree
 
+    from calli.decompose.polyline import radius_at
     from calli.decompose.skeleton import split_by_grammar
     from calli.decompose.skeleton_graph import pair_branches
     from calli.geometry import resample_polyline
 
     dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
-    rows = {"junction": [], "corner": []}
+    rows = {"junction": [], "corner": [], "spur": []}
 
     def pair(g, dt):
+        # Spurs first, and those the GT calls overshoots go, as decoding drops them.
+        deg = g.degrees()
+        ids_at: dict = {}  # node → {half-edge: GT stroke}
+        for node, hes, _dirs, r, _rule in junctions(g, dt):
+            tol = LABEL_TOL * max(r, r_scale)
+            ids_at[node] = {he: _which(_branch_points(g, he, r), dense, tol) for he in hes}
+        for he, x in spur_candidates(g, dt):
+            e = g.edges[he[0]]
+            node = e.u if he[1] == 0 else e.v
+            r = max(radius_at(dt, g.centre[node]), r_scale)
+            y = spur_label(g, he, dense, r, ids_at[node])
+            if not math.isnan(y):
+                rows["spur"].append((x, y))
+                if y > 0.5 and deg[node] > 2:
+                    e.alive = False
+                    deg[e.u] -= 1
+                    deg[e.v] -= 1
         for node, hes, dirs, r, rule in junctions(g, dt):
             tol = LABEL_TOL * max(r, r_scale)
             ids = [_which(_branch_points(g, he, r), dense, tol) for he in hes]
