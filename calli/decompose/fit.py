@@ -56,7 +56,6 @@ LR_PX = 0.5  # Adam's step size at the start, px
 LR_END = 0.2  # ... and at the last iteration (linear in between)
 SIGMA_PX = 0.7  # edge softness of the soft rendering, px
 BAND_PX = 3.5  # the band around each edge where pixels are evaluated, px
-REFRESH = ITERS  # iterations between finding the band again: once is enough
 SAMPLES = 5  # points per segment in the soft rendering (the polyline it sweeps)
 PULL = 0.0025  # weight of the pull toward the starting points
 SNAP_REACH = 1.5  # snap: search the normal this many half-widths (at least 3 px) each way
@@ -448,7 +447,7 @@ def fit_strokes(strokes: Strokes, mask: np.ndarray, iters: int = ITERS) -> Strok
     params = [kk, rr, cc]
     moments = [(np.zeros_like(p), np.zeros_like(p)) for p in params]
     for it in range(iters):
-        if it % REFRESH == 0:
+        if it % ITERS == 0:  # once in the default 8 steps; a longer fit finds it again
             band = _band(*sample_segments(kk, cc, rr, a), mask)
         _, grads = objective(kk, cc, rr, a, band, mask.size, start)
         lr = LR_PX + (LR_END - LR_PX) * it / max(iters - 1, 1)

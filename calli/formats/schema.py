@@ -104,18 +104,11 @@ def _non_finite(obj: Any, path: list) -> list | None:
     return None
 
 
-def _one_segment_each(doc: dict) -> dict:
-    """The document cut to its first stroke's first segment, for the rest of the schema (every
-    stroke has passed the stroke rules: segments, and a glyph index if any)."""
+def _first_of_each(doc: dict, key: str) -> dict:
+    """The document cut to its first stroke's first ``key`` item (segment or pose), for the rest
+    of the checks: every stroke has passed its rules already."""
     first = doc["strokes"][:1]
-    return dict(doc, strokes=[dict(st, segments=st["segments"][:1]) for st in first])
-
-
-def _one_pose_each(doc: dict) -> dict:
-    """The document cut to its first stroke's first pose (every stroke has passed the pose and
-    stroke rules)."""
-    first = doc["strokes"][:1]
-    return dict(doc, strokes=[dict(st, points=st["points"][:1]) for st in first])
+    return dict(doc, strokes=[dict(st, **{key: st[key][:1]}) for st in first])
 
 
 def validate(doc: Any) -> tuple[str, int]:
@@ -137,9 +130,9 @@ def validate(doc: Any) -> tuple[str, int]:
     if fmt == STROKES and segments_regular(doc, version):
         # every segment has passed its rules (finite, in bounds) and the strokes hold nothing
         # else: the rest of the checks need only the first stroke's first segment
-        small = _one_segment_each(doc)
+        small = _first_of_each(doc, "segments")
     elif fmt == TRAJECTORY and poses_regular(doc, version):
-        small = _one_pose_each(doc)  # the same for the poses
+        small = _first_of_each(doc, "points")  # the same for the poses
     bad = _non_finite(small, [])
     if bad is not None:
         raise FormatError(
