@@ -3,11 +3,12 @@
 The models train on the first 4,000 (segmentation, ``calli.bench.train_seg.VALIDATION_START``)
 and 1,200 (order) characters of train_5000; this takes characters [START, START + N) of the
 same manifest (never a benchmark character; by default 4000–4099), drawn in AR PL KaitiM GB
-without augmentation, and prints count-exact, glyph-exact and the error census per spec. The
+(``--font ukai``: AR PL UKai) without augmentation, and prints count-exact, glyph-exact, the
+shape metrics of ``calli bench`` (CD, IoU, τ) and the error census per spec. The
 segmentation's decoding thresholds are chosen on 4200–4399 (``scripts/seg_sweep.py``), never
 on a benchmark set.
 
-    python scripts/learned_val.py [--start 4000] [--n 150] SPEC...
+    python scripts/learned_val.py [--start 4000] [--n 150] [--font kaiti|ukai] SPEC...
 """
 
 import argparse
@@ -15,7 +16,7 @@ import argparse
 import numpy as np
 
 from calli.bench import build as kb
-from calli.bench import percharacter
+from calli.bench import metrics, percharacter
 from calli.decompose.methods import make
 from calli.resources import data_dir
 from calli.sources import ensure_font, hanzi_writer_dir
@@ -25,24 +26,33 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=150)
+    ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
     chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
     chars = chars[a.start : a.start + a.n]
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
-    font = ensure_font("kaiti")
+    font = ensure_font(a.font)
     imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}
-    print(f"{'spec':28s} count-exact glyph-exact merged split missed extra swaps")
+    shape = (kb.SIZE_PX, kb.SIZE_PX)
+    head = "count-exact glyph-exact    CD    IoU     τ merged split missed extra swaps"
+    print(f"{'spec':28s} {head}")
     for spec in a.specs:
         run = make(spec)
-        rows = []
+        rows, cds, ious, taus = [], [], [], []
         for ch in chars:
             meds = [kb.to_px(m) for m in hw[ch]["medians"]]
-            rows.append(percharacter.evaluate(run(imgs[ch], char=ch), meds, (256, 256)))
+            pred = run(imgs[ch], char=ch)
+            rows.append(percharacter.evaluate(pred, meds, shape))
+            target, mask = imgs[ch] < 0.5, metrics.rasterise(pred, shape) >= 0.5
+            cds.append(metrics.cd(target, mask)[0])
+            ious.append(metrics.iou(target, mask))
+            taus.append(metrics.order(meds, metrics.footprints(pred, shape))[0])
         ce = 100 * np.mean([r["count_exact"] for r in rows])
         ge = 100 * np.mean([r["glyph_exact"] for r in rows])
         census = [sum(r[k] for r in rows) for k in ("merged", "split", "missed", "extra", "swaps")]
-        print(f"{spec:28s} {ce:10.1f}% {ge:10.1f}% " + " ".join(f"{c:6d}" for c in census))
+        shapes = f"{np.mean(cds):5.3f} {np.mean(ious):6.4f} {np.nanmean(taus):5.3f}"
+        print(f"{spec:28s} {ce:10.1f}% {ge:10.1f}% {shapes} " + " ".join(f"{c:6d}" for c in census))
 
 
 if __name__ == "__main__":
