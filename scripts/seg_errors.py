@@ -3,7 +3,7 @@
 For characters [START, START + N) of train_5000 (no segmentation model trains on them; drawn
 in AR PL KaitiM GB without augmentation) the learned segmentation runs four times over the same
 skeleton pieces: with the model's junction pairs and corner cuts, with the GT's junction pairs
-(the labels of :func:`calli.decompose.learned_seg.recorders`), with the GT's corner cuts, and
+(the labels of :func:`calli.decompose.learned_seg_labels.recorders`), with the GT's corner cuts, and
 with both. A glyph whose count is wrong is put down to
 
 * ``junction``: the GT's junction pairs alone make its count right;
@@ -27,6 +27,7 @@ from collections import Counter
 from calli.bench import build as kb
 from calli.bench import percharacter
 from calli.decompose import learned_seg
+from calli.decompose import learned_seg_labels as labels
 from calli.decompose.finish import FinishRecipe, finish
 from calli.decompose.preprocess import prepare
 from calli.decompose.skeleton import decompose_skeleton
@@ -50,25 +51,24 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
 
         ids_at = {}
         for node, hes, _dirs, r, _rule in learned_seg.junctions(g, dt):
-            tol = learned_seg.LABEL_TOL * max(r, r_scale)
+            tol = labels.LABEL_TOL * max(r, r_scale)
             ids_at[node] = {
-                he: learned_seg._which(learned_seg._branch_points(g, he, r), dense, tol)
-                for he in hes
+                he: labels._which(learned_seg._branch_points(g, he, r), dense, tol) for he in hes
             }
         deg = g.degrees()
         for he, _x in learned_seg.spur_candidates(g, dt):
             e = g.edges[he[0]]
             node = e.u if he[1] == 0 else e.v
             r = max(radius_at(dt, g.centre[node]), r_scale)
-            if learned_seg.spur_label(g, he, dense, r, ids_at[node]) > 0.5 and deg[node] > 2:
+            if labels.spur_label(g, he, dense, r, ids_at[node]) > 0.5 and deg[node] > 2:
                 e.alive = False
                 deg[e.u] -= 1
                 deg[e.v] -= 1
         link = pair_branches(g, dt)
         for _node, hes, dirs, r, _rule in learned_seg.junctions(g, dt):
-            tol = learned_seg.LABEL_TOL * max(r, r_scale)
+            tol = labels.LABEL_TOL * max(r, r_scale)
             pts = [learned_seg._branch_points(g, he, r) for he in hes]
-            ids = [learned_seg._which(p, dense, tol) for p in pts]
+            ids = [labels._which(p, dense, tol) for p in pts]
             if min(ids) < 0:
                 continue  # some branch follows no GT stroke: keep the rules at this node
             for he in hes:
@@ -91,13 +91,13 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
         if len(pts) < 3:
             return [pts]
         vs, _arc, rule_cuts, r_med = learned_seg.corner_candidates(pts, eps, min_piece)
-        tol = learned_seg.LABEL_TOL * max(r_med, r_scale)
+        tol = labels.LABEL_TOL * max(r_med, r_scale)
         cuts = [0]
         for k in range(1, len(vs) - 1):
             lo, mid, hi = vs[k - 1], vs[k], vs[k + 1]
             c = max(1, int(r_med))
-            a = learned_seg._which(pts[lo : max(lo + 1, mid - c)], dense, tol)
-            b = learned_seg._which(pts[min(hi, mid + c) : hi + 1], dense, tol)
+            a = labels._which(pts[lo : max(lo + 1, mid - c)], dense, tol)
+            b = labels._which(pts[min(hi, mid + c) : hi + 1], dense, tol)
             if (a != b) if (a >= 0 and b >= 0) else (mid in rule_cuts):
                 cuts.append(mid)
         cuts.append(len(pts) - 1)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from calli.decompose import learned_seg
+from calli.decompose import learned_seg, learned_seg_labels
 from calli.decompose.skeleton import decompose_skeleton
 
 
@@ -16,7 +16,7 @@ def _cross_mask():
 
 def test_recorder_labels_a_crossing():
     medians = [np.array([[30.0, 127], [225, 127]]), np.array([[128.0, 30], [128, 225]])]
-    pair, split, rows = learned_seg.recorders(medians, 2.0)
+    pair, split, rows = learned_seg_labels.recorders(medians, 2.0)
     out = decompose_skeleton(_cross_mask(), pair=pair, split=split)
     assert len(out) == 2  # the hooks record, the rules decide
     labels = [(round(x[0] * 180), y) for x, y in rows["junction"]]
@@ -32,7 +32,7 @@ def test_corner_rows_label_a_turn_between_two_strokes():
     m[40:54, 40:200] = True  # a 横 …
     m[40:220, 186:200] = True  # … and a 竖 from its right end: two GT strokes
     medians = [np.array([[40.0, 47], [190, 47]]), np.array([[193.0, 47], [193, 219]])]
-    pair, split, rows = learned_seg.recorders(medians, 2.0)
+    pair, split, rows = learned_seg_labels.recorders(medians, 2.0)
     decompose_skeleton(m, pair=pair, split=split)
     assert rows["corner"], "the corner was seen"
     assert all(len(x) == learned_seg.N_CORNER for x, _ in rows["corner"])
@@ -56,7 +56,7 @@ _SHOULDER_GT = [
 
 
 def test_spur_labels_an_overshoot_and_keeps_a_stroke():
-    pair, split, rows = learned_seg.recorders(_SHOULDER_GT, 2.0)
+    pair, split, rows = learned_seg_labels.recorders(_SHOULDER_GT, 2.0)
     decompose_skeleton(_shoulder_mask(), pair=pair, split=split)
     assert all(len(x) == learned_seg.N_SPUR for x, _ in rows["spur"])
     # the candidates' lengths (column 0: length / (SPUR_MAX_K radii)) and labels

@@ -40,7 +40,7 @@ class SegConfig:
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     from calli.bench import build as kb
     from calli.bench.train_order import _augment
-    from calli.decompose import learned_seg
+    from calli.decompose import learned_seg_labels
     from calli.decompose.preprocess import prepare
     from calli.decompose.skeleton import decompose_skeleton
     from calli.errors import UsageError
@@ -65,7 +65,7 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
             grey, meds = _augment(img / 255.0, meds, rng)
             prep = prepare(grey)
             work = [prep.transform.to_work(m) - 0.5 for m in meds]
-            pair, split, got = learned_seg.recorders(work, 2.0)
+            pair, split, got = learned_seg_labels.recorders(work, 2.0)
             decompose_skeleton(prep.mask, pair=pair, split=split)
             for kind in rows:
                 rows[kind] += got[kind]
