@@ -4,10 +4,12 @@ Characters [START, START + N) of train_5000 (default 4200–4399: inside the val
 4000–4999 that no segmentation model trains on, and apart from the 4000–4099 that
 ``scripts/learned_val.py`` reports), drawn in AR PL KaitiM GB. For every combination of the
 knobs, the learned segmentation runs with the shared finish (no fit, no order: count only) and
-the count-exact share and the census are printed.
+the count-exact share and the census are printed; with ``--fit`` the strokes are fitted and put
+in the learned order as ``learned+fit`` does, and glyph-exact, CD and IoU are printed too.
 
-    python scripts/seg_sweep.py [--start 4200] [--n 200] [--weights W] \
-        [--sure 0 1 2] [--corner-sure 0 1 2] [--spur-p 0.3 0.5 0.7] [--prune 40 80 120]
+    python scripts/seg_sweep.py [--start 4200] [--n 200] [--weights W] [--fit] \
+        [--sure 0 1 2] [--corner-sure 0 1 2] [--spur-p 0.3 0.5 0.7] [--prune 40 80 120] \
+        [--shoulder-k 0 0.6 1] [--detour 0 1]
 """
 
 import argparse
@@ -16,9 +18,10 @@ import itertools
 import numpy as np
 
 from calli.bench import build as kb
-from calli.bench import percharacter
+from calli.bench import metrics, percharacter
 from calli.decompose import learned_seg
 from calli.decompose.finish import FinishRecipe, finish
+from calli.decompose.learned import reorder
 from calli.decompose.preprocess import prepare
 from calli.decompose.spec import DecomposeSpec
 from calli.resources import data_dir
@@ -34,28 +37,45 @@ def main() -> None:
     ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
     ap.add_argument("--spur-p", type=float, nargs="+", default=[learned_seg.SPUR_P])
     ap.add_argument("--prune", type=int, nargs="+", default=[learned_seg.PRUNE_PX])
+    ap.add_argument("--shoulder-k", type=float, nargs="+", default=[learned_seg.SHOULDER_K])
+    ap.add_argument("--detour", type=int, nargs="+", default=[int(learned_seg.SHOULDER_DETOUR)])
+    ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
     chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
     chars = chars[a.start : a.start + a.n]
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
-    spec = DecomposeSpec("learned", fit=False)
+    spec = DecomposeSpec("learned", fit=a.fit)
     glyphs = []
     for ch in chars:
         grey = kb.render_char(font, ch, kb.SIZE_PX) / 255.0
-        glyphs.append((prepare(grey), [kb.to_px(m) for m in hw[ch]["medians"]], grey.shape))
-    print("sure corner spur_p prune count-exact merged split missed extra")
-    for sure, c_sure, spur_p, prune in itertools.product(a.sure, a.corner_sure, a.spur_p, a.prune):
-        rows = []
-        for prep, meds, shape in glyphs:
+        meds = [kb.to_px(m) for m in hw[ch]["medians"]]
+        glyphs.append((grey, prepare(grey), meds, grey.shape))
+    head = "sure corner spur_p prune shoulder detour count-exact merged split missed extra"
+    print(head + (" glyph-exact     CD    IoU" if a.fit else ""))
+    knobs = (a.sure, a.corner_sure, a.spur_p, a.prune, a.shoulder_k, a.detour)
+    for sure, c_sure, spur_p, prune, k, detour in itertools.product(*knobs):
+        learned_seg.SHOULDER_K, learned_seg.SHOULDER_DETOUR = k, bool(detour)
+        rows, cds, ious = [], [], []
+        for grey, prep, meds, shape in glyphs:
             props = learned_seg.decompose(prep.mask, a.weights, sure, spur_p, c_sure)
             out = finish(list(props), prep, spec, FinishRecipe(prune_px=prune))
             rows.append(percharacter.evaluate(out, meds, shape))
+            if a.fit:
+                out = reorder(out)
+                rows[-1] = percharacter.evaluate(out, meds, shape)
+                target, mask = grey < 0.5, metrics.rasterise(out, shape) >= 0.5
+                cds.append(metrics.cd(target, mask)[0])
+                ious.append(metrics.iou(target, mask))
         ce = 100 * np.mean([r["count_exact"] for r in rows])
         census = [sum(r[k] for r in rows) for k in ("merged", "split", "missed", "extra")]
+        tail = ""
+        if a.fit:
+            ge = 100 * np.mean([r["glyph_exact"] for r in rows])
+            tail = f" {ge:10.1f}% {np.mean(cds):6.4f} {np.mean(ious):6.4f}"
         print(
             f"{sure:4.1f} {c_sure if c_sure is not None else sure:6.1f} {spur_p:6.2f} {prune:5d}"
-            f" {ce:10.1f}% " + " ".join(f"{c:5d}" for c in census),
+            f" {k:8.2f} {detour:6d} {ce:10.1f}% " + " ".join(f"{c:5d}" for c in census) + tail,
             flush=True,
         )
 

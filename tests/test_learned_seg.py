@@ -86,3 +86,48 @@ def test_shipped_model_drops_the_shoulder_of_a_turn(char, n_strokes):
         pytest.skip("no AR PL KaitiM GB")
     grey = kb.render_char(font, char, kb.SIZE_PX) / 255.0
     assert len(make("learned+fit+rules")(grey, char=char).strokes) == n_strokes
+
+
+def test_splice_draws_a_dropped_spur_out_and_back_or_on_from_an_end():
+    spur = np.array([[10.0, 10], [12, 14], [13, 18]])  # from the node (10, 10) to its tip
+    through = np.array([[0.0, 0], [5, 5], [10, 10], [20, 0]])
+    out = learned_seg.splice([through], {(10.0, 10.0): spur})
+    assert len(out) == 1 and len(out[0]) == len(through) + 4
+    assert np.allclose(out[0][2:7], [[10, 10], [12, 14], [13, 18], [12, 14], [10, 10]])
+    # cut at the node: the piece the spur continues straightest (heading down) takes it
+    a, b = np.array([[10.0, 0], [10, 5], [10, 10]]), np.array([[10.0, 10], [0, 10]])
+    left, right = learned_seg.splice([a, b], {(10.0, 10.0): spur})
+    assert np.allclose(left[-2:], [[12, 14], [13, 18]]) and len(right) == 2
+    b_first = learned_seg.splice([b[::-1].copy(), a[::-1].copy()], {(10.0, 10.0): spur})
+    assert np.allclose(b_first[1][:3], [[13, 18], [12, 14], [10, 10]])
+    assert learned_seg.splice([through], {}) == [through]  # nothing dropped: unchanged
+
+
+@pytest.mark.parametrize("char", ["饩", "琵", "谊"])
+def test_detour_draws_the_overshoot_of_a_turn(char):
+    """Validation characters (train_5000 4000-4099) whose 竖提 or 横钩 overshoots its corner:
+    with the detour the turning stroke draws the overshoot's ink, and the decisions stay."""
+    from calli.bench import build as kb
+    from calli.decompose.finish import ink_coverage
+    from calli.decompose.preprocess import prepare
+    from calli.errors import CalliError
+    from calli.formats import Canvas, Strokes
+    from calli.sources import ensure_font
+
+    try:
+        font = ensure_font("kaiti")
+    except CalliError:
+        pytest.skip("no AR PL KaitiM GB")
+    m = prepare(kb.render_char(font, char, kb.SIZE_PX) / 255.0).mask
+    kept = learned_seg.SHOULDER_DETOUR
+    try:
+        cover, count = {}, {}
+        for detour in (False, True):
+            learned_seg.SHOULDER_DETOUR = detour
+            out = learned_seg.decompose(m)
+            cover[detour] = ink_coverage(Strokes(Canvas(m.shape[1], m.shape[0]), out), m)
+            count[detour] = len(out)
+    finally:
+        learned_seg.SHOULDER_DETOUR = kept
+    assert count[True] == count[False]
+    assert cover[True] > cover[False] + 0.002

@@ -32,8 +32,11 @@ SPUR_MAX_K = 6.0
 #: The spur model's probability above which a candidate is dropped.
 SPUR_P = 0.5
 #: Where a dropped spur was a turning stroke's shoulder, the corner moves this much of the way to
-#: its tip (0: stays at the junction).
+#: its tip (0: stays at the junction),
 SHOULDER_K = 0.6
+#: Instead of moving the corner, the stroke through a dropped spur's node goes out along the
+#: spur and back (:func:`splice`), so it draws the spur's ink with the spur's own widths.
+SHOULDER_DETOUR = True
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
 #: How sure (|logit|) the model must be to overrule the rules' decision.
@@ -229,17 +232,26 @@ def _turn(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
 
 
-def drop_spurs(g, dt, w, spur_p: float = SPUR_P, shoulder_k: float = SHOULDER_K) -> None:
+def drop_spurs(
+    g, dt, w, spur_p: float = SPUR_P, shoulder_k: float | None = None
+) -> dict[tuple[float, float], np.ndarray]:
     """Kill the junction branches the spur model calls overshoots (p > ``spur_p``), at most
-    all but two of a junction's branches, surest first (no-op for weights with no spur model)."""
+    all but two of a junction's branches, surest first (no-op for weights with no spur model).
+    With ``SHOULDER_DETOUR`` the dropped spurs are returned, to be drawn by the stroke through
+    their node (:func:`splice`): {node point: the longest dropped spur's points from the node to
+    its tip}; without, where the two branches left turn, the corner moves ``shoulder_k``
+    (default ``SHOULDER_K``) of the way to that tip (seg-v2's first answer)."""
+    from calli.decompose.polyline import path_length
+
+    shoulder_k = SHOULDER_K if shoulder_k is None else shoulder_k
     if "spur.w0" not in w:
-        return
+        return {}
     cands = spur_candidates(g, dt)
     if not cands:
-        return
+        return {}
     p = 1.0 / (1.0 + np.exp(-mlp(np.array([x for _, x in cands]), w, "spur.")))
     deg = g.degrees()
-    tips: dict[int, np.ndarray] = {}
+    spurs: dict[int, np.ndarray] = {}  # node → the longest dropped spur's points, from the node
     for k in np.argsort(-p):
         e = g.edges[cands[k][0][0]]
         node = e.u if cands[k][0][1] == 0 else e.v
@@ -247,10 +259,42 @@ def drop_spurs(g, dt, w, spur_p: float = SPUR_P, shoulder_k: float = SHOULDER_K)
             e.alive = False
             deg[e.u] -= 1
             deg[e.v] -= 1
-            tips[node] = _away_pts(g, cands[k][0])[-1]
-    for node, tip in tips.items():
-        if deg[node] == 2 and shoulder_k > 0:
-            _move_corner(g, dt, node, tip, shoulder_k)
+            pts = _away_pts(g, cands[k][0])
+            if node not in spurs or path_length(pts) > path_length(spurs[node]):
+                spurs[node] = pts
+    detours = {}
+    for node, pts in spurs.items():
+        if SHOULDER_DETOUR:
+            detours[tuple(g.centre[node].tolist())] = pts
+        elif deg[node] == 2 and shoulder_k > 0:
+            _move_corner(g, dt, node, pts[-1], shoulder_k)
+    return detours
+
+
+def splice(pieces: list[np.ndarray], detours: dict) -> list[np.ndarray]:
+    """The pieces of a chain with each dropped spur drawn by the piece through its node: out
+    to the tip and back where the node is inside a piece, on to the tip where a piece ends
+    there (of two, the one the spur continues straightest)."""
+    if not detours:
+        return pieces
+    out = list(pieces)
+    for c, spur in detours.items():
+        if len(spur) < 2:
+            continue
+        at = np.asarray(c)
+        hits = [(k, np.flatnonzero((np.abs(p - at) < 1e-6).all(axis=1))) for k, p in enumerate(out)]
+        inner = [(k, int(i[0])) for k, i in hits if len(i) and 0 < i[0] < len(out[k]) - 1]
+        if inner:
+            k, i = inner[0]
+            p = out[k]
+            out[k] = np.vstack([p[: i + 1], spur[1:], spur[-2::-1], p[i + 1 :]])
+            continue
+        ends = [(k, int(i[0])) for k, i in hits if len(i)]
+        if not ends:
+            continue
+        k, i = max(ends, key=lambda ki: _ahead(out[ki[0]], ki[1], spur))
+        out[k] = np.vstack([spur[:0:-1], out[k]]) if i == 0 else np.vstack([out[k], spur[1:]])
+    return out
 
 
 def _move_corner(g, dt, node: int, tip: np.ndarray, k: float) -> None:
@@ -291,14 +335,24 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
     return load_file(str(p))
 
 
-def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P):
+def _ahead(p: np.ndarray, i: int, spur: np.ndarray) -> float:
+    """How straight ``spur`` (from p[i], an end of p) continues the piece p: the cosine."""
+    v, d = p[i] - p[1 if i == 0 else -2], spur[-1] - spur[0]
+    return float(v @ d) / (np.hypot(*v) * np.hypot(*d) + 1e-9)
+
+
+def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | None = None):
     """A ``pair(g, dt)`` for :func:`decompose_skeleton`: drop the spurs, then at each junction
-    the most likely pairing under the model, the rules' pairs favoured by ``sure`` (log-odds)."""
+    the most likely pairing under the model, the rules' pairs favoured by ``sure`` (log-odds).
+    ``detours``, when given, receives the dropped spurs that the split hook splices in."""
 
     from calli.decompose.polyline import path_length
 
     def pair(g, dt) -> dict:
-        drop_spurs(g, dt, w, spur_p)
+        dropped = drop_spurs(g, dt, w, spur_p)
+        if detours is not None:
+            detours.clear()
+            detours.update(dropped)
         link: dict = {}
         for _n, hes in enumerate(g.half_edges()):
             if len(hes) == 2:
@@ -362,11 +416,15 @@ def best_matching(n: int, gain: dict[tuple[int, int], float]) -> list[tuple[int,
     return best(tuple(range(n)))[1]
 
 
-def learned_split(w, sure: float = SURE):
-    """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where p > ½."""
+def learned_split(w, sure: float = SURE, detours: dict | None = None):
+    """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where the model
+    says (the rules' cuts favoured by ``sure``), then :func:`splice` in the ``detours``."""
     import itertools
 
     def split(pts, eps, min_piece):
+        return splice(cut(pts, eps, min_piece), detours or {})
+
+    def cut(pts, eps, min_piece):
         if len(pts) < 3:
             return [pts]
         vs, arc, rule_cuts, r_med = corner_candidates(pts, eps, min_piece)
@@ -397,6 +455,7 @@ def decompose(
     from calli.decompose.skeleton import decompose_skeleton
 
     w = load(path)
-    pair = learned_pair(w, sure, spur_p)
-    split = learned_split(w, sure if corner_sure is None else corner_sure)
+    detours: dict = {}
+    pair = learned_pair(w, sure, spur_p, detours)
+    split = learned_split(w, sure if corner_sure is None else corner_sure, detours)
     return decompose_skeleton(mask, pair=pair, split=split)
