@@ -109,7 +109,8 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
 def run(grey, meds, pair, split, spec, order: bool):
     prep = prepare(grey)
     props = decompose_skeleton(prep.mask, pair=pair, split=split)
-    out = finish(list(props), prep, spec, FinishRecipe(prune_px=learned_seg.PRUNE_PX))
+    recipe = FinishRecipe(prune_px=learned_seg.PRUNE_PX, prune_continue=learned_seg.PRUNE_CONTINUE)
+    out = finish(list(props), prep, spec, recipe)
     if order:
         from calli.decompose.learned import reorder
 
@@ -160,7 +161,11 @@ def main() -> None:
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)
     w = learned_seg.load(a.weights)
-    model = (learned_seg.learned_pair(w), learned_seg.learned_split(w))
+    detours: dict = {}  # the dropped spurs, from the pair hook to the split hook
+    model = (
+        learned_seg.learned_pair(w, detours=detours),
+        learned_seg.learned_split(w, detours=detours),
+    )
     causes: Counter = Counter()
     oracle_census: Counter = Counter()
     totals = Counter()

@@ -131,3 +131,20 @@ def test_detour_draws_the_overshoot_of_a_turn(char):
         learned_seg.SHOULDER_DETOUR = kept
     assert count[True] == count[False]
     assert cover[True] > cover[False] + 0.002
+
+
+def test_prune_with_join_keeps_a_dropped_stubs_ink():
+    from calli.decompose.finish import prune
+    from calli.formats import Segment, Stroke
+
+    def line(x0, y0, x1, y1, w=8.0):
+        return Stroke((Segment((x0, y0), ((x0 + x1) / 2, (y0 + y1) / 2), (x1, y1), w, w),))
+
+    mask = np.zeros((128, 128), bool)
+    mask[60:68, 10:118] = True
+    bar, stub = line(12, 64, 100, 64), line(104, 64, 116, 64)  # the stub continues the bar
+    assert prune([bar, stub], mask, 200) == [bar]  # dropped, its ink lost
+    (joined,) = prune([bar, stub], mask, 200, join=True)
+    assert joined.segments[0] == bar.segments[0] and joined.segments[-1].p2 == (116, 64)
+    across = line(56, 60, 56, 68)  # a stub across the bar continues nothing: simply dropped
+    assert prune([bar, across], mask, 200, join=True) == [bar]

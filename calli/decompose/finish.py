@@ -6,7 +6,8 @@ A method only *proposes* strokes, in the square working canvas of
 1. **snap** (``FinishRecipe.snap``): each stroke moved onto the glyph's medial axis with the
    glyph's widths (:func:`calli.decompose.fit.snap_to_axis`); strokes that miss the ink go;
 2. **prune** (``prune_px``): strokes that add fewer glyph pixels of their own than this go,
-   smallest first (retouches cost a stroke and add nothing to the picture);
+   smallest first (retouches cost a stroke and add nothing to the picture); with
+   ``prune_continue`` a pruned stroke that continues a kept one lengthens it instead;
 3. **join** (``join``): consecutive strokes whose gap lies in the ink and whose directions agree
    become one (:func:`calli.geometry.join_false_breaks`);
 4. **ink guarantee** (always): ink that no stroke covers, in pieces of at least
@@ -59,6 +60,7 @@ class FinishRecipe:
 
     snap: bool = False  # move strokes onto the medial axis first
     prune_px: int = 0  # drop strokes adding fewer own glyph px than this (0: keep all)
+    prune_continue: bool = False  # ... but a pruned stroke that continues a kept one joins it
     join: bool = False  # join consecutive strokes across a gap inside the ink
     add_strokes: bool = True  # the ink guarantee may add strokes (False: only lengthen them)
     fitted: bool = False  # the method fitted its strokes itself: the finish does not again
@@ -74,10 +76,11 @@ def _footprint(stroke: Stroke, shape: tuple[int, int]) -> np.ndarray:
     return strokes_mask(Strokes(Canvas(shape[1], shape[0]), (stroke,)))
 
 
-def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int) -> list[Stroke]:
+def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int, join: bool = False) -> list[Stroke]:
     """Drop strokes that add fewer than ``min_px`` glyph pixels no other stroke draws.
 
     Smallest contribution first, one at a time, so two overlapping strokes never both go.
+    With ``join``, a dropped stroke that continues a kept one (:func:`_continue`) lengthens it.
     """
     masks = [_footprint(s, mask.shape) & mask for s in strokes]
     keep = list(range(len(strokes)))
@@ -88,7 +91,12 @@ def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int) -> list[Stroke]:
         if px >= min_px:
             break
         keep.remove(worst)
-    return [strokes[i] for i in keep]
+    kept = [strokes[i] for i in keep]
+    if join:
+        for i in range(len(strokes)):
+            if i not in keep:
+                _continue(kept, strokes[i])
+    return kept
 
 
 def _label_max(values: np.ndarray, lab: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -250,7 +258,7 @@ def finish(
         dt = ink_distance(mask)
         strokes = [t for t in snap_to_axis(strokes, mask, dt) if t is not None]
     if recipe.prune_px and strokes:
-        strokes = prune(strokes, mask, recipe.prune_px)
+        strokes = prune(strokes, mask, recipe.prune_px, recipe.prune_continue)
     work = Strokes(Canvas(mask.shape[1], mask.shape[0]), tuple(strokes))
     if recipe.join:
         work = join_false_breaks(work, mask)

@@ -43,6 +43,8 @@ STUB_K = 3.0
 SURE = 1.0
 #: The finish drops strokes that add fewer own ink px than this (stubs left at junctions).
 PRUNE_PX = 80
+#: ... but a dropped stroke that continues a kept one lengthens it (its ink stays drawn).
+PRUNE_CONTINUE = True
 
 
 # --------------------------------------------------------------------------- features
