@@ -17,8 +17,8 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics, percharacter
+from calli.bench.train_seg import validation_chars
 from calli.decompose.methods import make
-from calli.resources import data_dir
 from calli.sources import ensure_font, hanzi_writer_dir
 
 
@@ -26,11 +26,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=150)
+    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
-    chars = chars[a.start : a.start + a.n]
+    chars = validation_chars(a.start, a.n, a.spread)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)
     imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}

@@ -26,6 +26,7 @@ from collections import Counter
 
 from calli.bench import build as kb
 from calli.bench import percharacter
+from calli.bench.train_seg import validation_chars
 from calli.decompose import learned_seg
 from calli.decompose import learned_seg_labels as labels
 from calli.decompose.finish import FinishRecipe, finish
@@ -33,7 +34,6 @@ from calli.decompose.preprocess import prepare
 from calli.decompose.skeleton import decompose_skeleton
 from calli.decompose.skeleton_graph import pair_branches
 from calli.decompose.spec import DecomposeSpec
-from calli.resources import data_dir
 from calli.sources import ensure_font, hanzi_writer_dir
 
 
@@ -151,12 +151,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
     ap.add_argument("--weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("--fit", action="store_true", help="fit the geometry (slower; count same)")
     ap.add_argument("--pictures", default=None)
     a = ap.parse_args()
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
-    chars = chars[a.start : a.start + a.n]
+    chars = validation_chars(a.start, a.n, a.spread)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)

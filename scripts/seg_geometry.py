@@ -16,8 +16,8 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics
+from calli.bench.train_seg import validation_chars
 from calli.decompose.methods import make
-from calli.resources import data_dir
 from calli.sources import ensure_font
 
 
@@ -56,13 +56,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("--worst", type=int, default=12)
     ap.add_argument("--pictures", default=None)
     ap.add_argument("specs", nargs="*", default=["learned+fit", "skeleton+fit"])
     a = ap.parse_args()
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
-    chars = chars[a.start : a.start + a.n]
+    chars = validation_chars(a.start, a.n, a.spread)
     font = ensure_font(a.font)
     shape = (kb.SIZE_PX, kb.SIZE_PX)
     runs = [make(s) for s in a.specs]

@@ -19,12 +19,12 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics, percharacter
+from calli.bench.train_seg import validation_chars
 from calli.decompose import learned_seg
 from calli.decompose.finish import FinishRecipe, finish
 from calli.decompose.learned import reorder
 from calli.decompose.preprocess import prepare
 from calli.decompose.spec import DecomposeSpec
-from calli.resources import data_dir
 from calli.sources import ensure_font, hanzi_writer_dir
 
 
@@ -32,6 +32,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--start", type=int, default=4200)
     ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
     ap.add_argument("--weights", default=None)
     ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
     ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
@@ -42,8 +43,7 @@ def main() -> None:
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
     ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
-    chars = chars[a.start : a.start + a.n]
+    chars = validation_chars(a.start, a.n, a.spread)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)

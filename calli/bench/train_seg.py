@@ -23,6 +23,23 @@ VALIDATION_START = 4000
 WEIGHTS = "seg-v2"
 
 
+def validation_chars(start: int = VALIDATION_START, n: int = 100, spread: bool = False) -> list:
+    """Characters of the validation slice: train_5000 [start, start + n), or with ``spread`` n
+    of all 4000–4999 chosen as the benchmark chooses its own (evenly over stroke counts 1–24
+    and 25+, :func:`calli.bench.build.select_benchmark`), so that complex glyphs weigh as much
+    as in kaiti200 (the plain slice holds mostly 7–13 strokes)."""
+    from calli.bench import build as kb
+    from calli.resources import data_dir
+    from calli.sources import hanzi_writer_dir
+
+    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
+    if not spread:
+        return chars[start : start + n]
+    pool = chars[VALIDATION_START:]
+    hw = kb.read_hanzi_writer(hanzi_writer_dir(), pool)
+    return kb.select_benchmark({ch: len(hw[ch]["medians"]) for ch in pool}, n, "calli-seg-val")
+
+
 @dataclass(frozen=True)
 class SegConfig:
     manifest: str = "train_5000"
