@@ -53,7 +53,8 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
         for node, hes, _dirs, r, _rule in learned_seg.junctions(g, dt):
             tol = labels.LABEL_TOL * max(r, r_scale)
             ids_at[node] = {
-                he: labels._which(learned_seg._branch_points(g, he, r), dense, tol) for he in hes
+                he: labels.which_stroke(learned_seg.branch_points(g, he, r), dense, tol)
+                for he in hes
             }
         deg = g.degrees()
         for he, _x in learned_seg.spur_candidates(g, dt):
@@ -67,8 +68,8 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
         link = pair_branches(g, dt)
         for _node, hes, dirs, r, _rule in learned_seg.junctions(g, dt):
             tol = labels.LABEL_TOL * max(r, r_scale)
-            pts = [learned_seg._branch_points(g, he, r) for he in hes]
-            ids = [labels._which(p, dense, tol) for p in pts]
+            pts = [learned_seg.branch_points(g, he, r) for he in hes]
+            ids = [labels.which_stroke(p, dense, tol) for p in pts]
             if min(ids) < 0:
                 continue  # some branch follows no GT stroke: keep the rules at this node
             for he in hes:
@@ -79,7 +80,7 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
                     link[hes[i]] = hes[same[0]]
             # a stub with nobody to go on with continues as the learned decoding does
             for i in range(len(hes)):
-                if hes[i] in link or path_length(learned_seg._away_pts(g, hes[i])) >= 3 * r:
+                if hes[i] in link or path_length(learned_seg.away_points(g, hes[i])) >= 3 * r:
                     continue
                 free = [j for j in range(len(hes)) if j != i and hes[j] not in link]
                 if free:
@@ -96,8 +97,8 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
         for k in range(1, len(vs) - 1):
             lo, mid, hi = vs[k - 1], vs[k], vs[k + 1]
             c = max(1, int(r_med))
-            a = labels._which(pts[lo : max(lo + 1, mid - c)], dense, tol)
-            b = labels._which(pts[min(hi, mid + c) : hi + 1], dense, tol)
+            a = labels.which_stroke(pts[lo : max(lo + 1, mid - c)], dense, tol)
+            b = labels.which_stroke(pts[min(hi, mid + c) : hi + 1], dense, tol)
             if (a != b) if (a >= 0 and b >= 0) else (mid in rule_cuts):
                 cuts.append(mid)
         cuts.append(len(pts) - 1)
@@ -109,7 +110,7 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
 def run(grey, meds, pair, split, spec, order: bool):
     prep = prepare(grey)
     props = decompose_skeleton(prep.mask, pair=pair, split=split)
-    recipe = FinishRecipe(prune_px=learned_seg.PRUNE_PX, prune_continue=learned_seg.PRUNE_CONTINUE)
+    recipe = FinishRecipe(prune_px=learned_seg.PRUNE_PX, prune_continue=True)
     out = finish(list(props), prep, spec, recipe)
     if order:
         from calli.decompose.learned import reorder

@@ -9,7 +9,7 @@ in the learned order as ``learned+fit`` does, and glyph-exact, CD and IoU are pr
 
     python scripts/seg_sweep.py [--start 4200] [--n 200] [--weights W] [--fit] \
         [--sure 0 1 2] [--corner-sure 0 1 2] [--spur-p 0.3 0.5 0.7] [--prune 40 80 120] \
-        [--shoulder-k 0 0.6 1] [--detour 0 1] [--prune-continue 0 1]
+        [--prune-continue 0 1]
 """
 
 import argparse
@@ -38,8 +38,6 @@ def main() -> None:
     ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
     ap.add_argument("--spur-p", type=float, nargs="+", default=[learned_seg.SPUR_P])
     ap.add_argument("--prune", type=int, nargs="+", default=[learned_seg.PRUNE_PX])
-    ap.add_argument("--shoulder-k", type=float, nargs="+", default=[learned_seg.SHOULDER_K])
-    ap.add_argument("--detour", type=int, nargs="+", default=[int(learned_seg.SHOULDER_DETOUR)])
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
     ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
@@ -52,11 +50,10 @@ def main() -> None:
         grey = kb.render_char(font, ch, kb.SIZE_PX) / 255.0
         meds = [kb.to_px(m) for m in hw[ch]["medians"]]
         glyphs.append((grey, prepare(grey), meds, grey.shape))
-    head = "sure corner spur_p prune shoulder detour cont count-exact merged split missed extra"
+    head = "sure corner spur_p prune cont count-exact merged split missed extra"
     print(head + (" glyph-exact     CD    IoU" if a.fit else ""))
-    knobs = (a.sure, a.corner_sure, a.spur_p, a.prune, a.shoulder_k, a.detour, a.prune_continue)
-    for sure, c_sure, spur_p, prune, k, detour, cont in itertools.product(*knobs):
-        learned_seg.SHOULDER_K, learned_seg.SHOULDER_DETOUR = k, bool(detour)
+    knobs = (a.sure, a.corner_sure, a.spur_p, a.prune, a.prune_continue)
+    for sure, c_sure, spur_p, prune, cont in itertools.product(*knobs):
         rows, cds, ious = [], [], []
         for grey, prep, meds, shape in glyphs:
             props = learned_seg.decompose(prep.mask, a.weights, sure, spur_p, c_sure)
@@ -78,9 +75,7 @@ def main() -> None:
             tail = f" {ge:10.1f}% {np.mean(cds):6.4f} {np.mean(ious):6.4f}"
         print(
             f"{sure:4.1f} {c_sure if c_sure is not None else sure:6.1f} {spur_p:6.2f} {prune:5d}"
-            f" {k:8.2f} {detour:6d} {cont:4d} {ce:10.1f}% "
-            + " ".join(f"{c:5d}" for c in census)
-            + tail,
+            f" {cont:4d} {ce:10.1f}% " + " ".join(f"{c:5d}" for c in census) + tail,
             flush=True,
         )
 

@@ -104,7 +104,7 @@ def test_splice_draws_a_dropped_spur_out_and_back_or_on_from_an_end():
 
 
 @pytest.mark.parametrize("char", ["饩", "琵", "谊"])
-def test_detour_draws_the_overshoot_of_a_turn(char):
+def test_a_dropped_spur_is_drawn_by_the_turning_stroke(char):
     """Validation characters (train_5000 4000-4099) whose 竖提 or 横钩 overshoots its corner:
     with the detour the turning stroke draws the overshoot's ink, and the decisions stay."""
     from calli.bench import build as kb
@@ -119,18 +119,15 @@ def test_detour_draws_the_overshoot_of_a_turn(char):
     except CalliError:
         pytest.skip("no AR PL KaitiM GB")
     m = prepare(kb.render_char(font, char, kb.SIZE_PX) / 255.0).mask
-    kept = learned_seg.SHOULDER_DETOUR
-    try:
-        cover, count = {}, {}
-        for detour in (False, True):
-            learned_seg.SHOULDER_DETOUR = detour
-            out = learned_seg.decompose(m)
-            cover[detour] = ink_coverage(Strokes(Canvas(m.shape[1], m.shape[0]), out), m)
-            count[detour] = len(out)
-    finally:
-        learned_seg.SHOULDER_DETOUR = kept
-    assert count[True] == count[False]
-    assert cover[True] > cover[False] + 0.002
+    w = learned_seg.load()
+    # without the detours: the same decisions, the dropped spurs' ink lost
+    lost = decompose_skeleton(
+        m, pair=learned_seg.learned_pair(w), split=learned_seg.learned_split(w)
+    )
+    drawn = learned_seg.decompose(m)
+    canvas = Canvas(m.shape[1], m.shape[0])
+    assert len(drawn) == len(lost)
+    assert ink_coverage(Strokes(canvas, drawn), m) > ink_coverage(Strokes(canvas, lost), m) + 0.002
 
 
 def test_prune_with_join_keeps_a_dropped_stubs_ink():

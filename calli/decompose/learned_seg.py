@@ -31,26 +31,19 @@ N_SPUR = 17
 SPUR_MAX_K = 6.0
 #: The spur model's probability above which a candidate is dropped.
 SPUR_P = 0.5
-#: Where a dropped spur was a turning stroke's shoulder, the corner moves this much of the way to
-#: its tip (0: stays at the junction),
-SHOULDER_K = 0.6
-#: Instead of moving the corner, the stroke through a dropped spur's node goes out along the
-#: spur and back (:func:`splice`), so it draws the spur's ink with the spur's own widths.
-SHOULDER_DETOUR = True
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
 #: How sure (|logit|) the model must be to overrule the rules' decision.
 SURE = 1.0
-#: The finish drops strokes that add fewer own ink px than this (stubs left at junctions).
+#: The finish drops strokes that add fewer own ink px than this (stubs left at junctions); one
+#: that continues a kept stroke lengthens it instead (``FinishRecipe.prune_continue``).
 PRUNE_PX = 80
-#: ... but a dropped stroke that continues a kept one lengthens it (its ink stays drawn).
-PRUNE_CONTINUE = True
 
 
 # --------------------------------------------------------------------------- features
 
 
-def _branch_points(g, he, r: float) -> np.ndarray:
+def branch_points(g, he, r: float) -> np.ndarray:
     from calli.decompose.polyline import cumulative_length
     from calli.decompose.skeleton_graph import _away
 
@@ -71,12 +64,12 @@ def junctions(g, dt):
         if len(hes) < 3:
             continue
         r = max(radius_at(dt, g.centre[n]), 1.0)
-        dirs = [direction(_away_pts(g, he), r) for he in hes]
+        dirs = [direction(away_points(g, he), r) for he in hes]
         out.append((n, hes, dirs, r, rule))
     return out
 
 
-def _away_pts(g, he):
+def away_points(g, he):
     from calli.decompose.skeleton_graph import _away
 
     return _away(g, he)
@@ -104,7 +97,7 @@ def junction_features(g, dt, node, hes, dirs, r, rule, i, j) -> np.ndarray:
         for k in range(len(hes))
         if k != j
     )
-    li, lj = (path_length(_away_pts(g, hes[k])) for k in (i, j))
+    li, lj = (path_length(away_points(g, hes[k])) for k in (i, j))
     ei, ej = (g.edges[hes[k][0]] for k in (i, j))
     free_i = deg[ei.v if hes[i][1] == 0 else ei.u] == 1
     free_j = deg[ej.v if hes[j][1] == 0 else ej.u] == 1
@@ -194,7 +187,7 @@ def spur_candidates(g, dt) -> list[tuple[tuple[int, int], np.ndarray]]:
         if len(hes) < 3:
             continue
         r = max(radius_at(dt, g.centre[n]), 1.0)
-        lines = [_away_pts(g, he) for he in hes]
+        lines = [away_points(g, he) for he in hes]
         lens = [path_length(p) for p in lines]
         dirs = [direction(p, r) for p in lines]
         far = [g.edges[he[0]].v if he[1] == 0 else g.edges[he[0]].u for he in hes]
@@ -234,18 +227,16 @@ def _turn(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
 
 
-def drop_spurs(
-    g, dt, w, spur_p: float = SPUR_P, shoulder_k: float | None = None
-) -> dict[tuple[float, float], np.ndarray]:
+def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> dict[tuple[float, float], np.ndarray]:
     """Kill the junction branches the spur model calls overshoots (p > ``spur_p``), at most
-    all but two of a junction's branches, surest first (no-op for weights with no spur model).
-    With ``SHOULDER_DETOUR`` the dropped spurs are returned, to be drawn by the stroke through
-    their node (:func:`splice`): {node point: the longest dropped spur's points from the node to
-    its tip}; without, where the two branches left turn, the corner moves ``shoulder_k``
-    (default ``SHOULDER_K``) of the way to that tip (seg-v2's first answer)."""
+    all but two of a junction's branches, surest first (none for weights with no spur model).
+
+    The dropped spurs' ink is not lost: they are returned, {node point: the longest dropped
+    spur's points from the node to its tip}, for the stroke through the node to draw
+    (:func:`splice`), so a 竖提's heel or a 横折's shoulder is drawn with the spur's own widths.
+    """
     from calli.decompose.polyline import path_length
 
-    shoulder_k = SHOULDER_K if shoulder_k is None else shoulder_k
     if "spur.w0" not in w:
         return {}
     cands = spur_candidates(g, dt)
@@ -261,16 +252,10 @@ def drop_spurs(
             e.alive = False
             deg[e.u] -= 1
             deg[e.v] -= 1
-            pts = _away_pts(g, cands[k][0])
+            pts = away_points(g, cands[k][0])
             if node not in spurs or path_length(pts) > path_length(spurs[node]):
                 spurs[node] = pts
-    detours = {}
-    for node, pts in spurs.items():
-        if SHOULDER_DETOUR:
-            detours[tuple(g.centre[node].tolist())] = pts
-        elif deg[node] == 2 and shoulder_k > 0:
-            _move_corner(g, dt, node, pts[-1], shoulder_k)
-    return detours
+    return {tuple(g.centre[node].tolist()): pts for node, pts in spurs.items()}
 
 
 def splice(pieces: list[np.ndarray], detours: dict) -> list[np.ndarray]:
@@ -297,25 +282,6 @@ def splice(pieces: list[np.ndarray], detours: dict) -> list[np.ndarray]:
         k, i = max(ends, key=lambda ki: _ahead(out[ki[0]], ki[1], spur))
         out[k] = np.vstack([spur[:0:-1], out[k]]) if i == 0 else np.vstack([out[k], spur[1:]])
     return out
-
-
-def _move_corner(g, dt, node: int, tip: np.ndarray, k: float) -> None:
-    """Where the two branches left at a node turn (a 横折 whose shoulder was a spur), move the
-    node ``k`` of the way to the spur's tip, so the turning stroke draws the shoulder's ink."""
-    from calli.decompose.polyline import direction, radius_at
-    from calli.decompose.skeleton import CORNER_DEG
-
-    hes = g.half_edges()[node]
-    r = max(radius_at(dt, g.centre[node]), 1.0)
-    a, b = (direction(_away_pts(g, he), r) for he in hes)
-    if _turn(a, b) < CORNER_DEG:
-        return  # the stroke goes straight through: its spur was a brush head, not a shoulder
-    at = g.centre[node] + k * (tip - g.centre[node])
-    g.centre[node] = at
-    for i, end in hes:
-        e = g.edges[i]
-        e.pts = e.pts.copy()
-        e.pts[0 if end == 0 else -1] = at
 
 
 # --------------------------------------------------------------------------- model
@@ -379,7 +345,7 @@ def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | 
             # A branch shorter than STUB_K radii is no stroke of its own: it continues into
             # the free branch it turns least into, whatever the model said.
             for i in range(len(hes)):
-                if i in used or path_length(_away_pts(g, hes[i])) >= STUB_K * r:
+                if i in used or path_length(away_points(g, hes[i])) >= STUB_K * r:
                     continue
                 free = [j for j in range(len(hes)) if j != i and j not in used]
                 if free:

@@ -14,8 +14,8 @@ import math
 import numpy as np
 
 from calli.decompose.learned_seg import (
-    _away_pts,
-    _branch_points,
+    away_points,
+    branch_points,
     corner_candidates,
     corner_features,
     junction_features,
@@ -34,7 +34,7 @@ def spur_label(g, he, dense, r: float, ids: dict) -> float:
     ``ids``: the GT stroke of each half-edge at the junction (-1: none)."""
     from calli.decompose.polyline import path_length
 
-    pts = _away_pts(g, he)
+    pts = away_points(g, he)
     d_tip = min(float(t.query(pts[-1])[0]) for t in dense)
     length = path_length(pts)
     shared = sum(1 for h, k in ids.items() if h != he and k == ids[he] and k >= 0)
@@ -45,7 +45,7 @@ def spur_label(g, he, dense, r: float, ids: dict) -> float:
     return math.nan
 
 
-def _which(points: np.ndarray, trees: list, tol: float) -> int:
+def which_stroke(points: np.ndarray, trees: list, tol: float) -> int:
     """The GT stroke a run of points follows (least mean distance), or -1 when none is near."""
     if len(points) == 0:
         return -1
@@ -75,7 +75,7 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
         ids_at: dict = {}  # node → {half-edge: GT stroke}
         for node, hes, _dirs, r, _rule in junctions(g, dt):
             tol = LABEL_TOL * max(r, r_scale)
-            ids_at[node] = {he: _which(_branch_points(g, he, r), dense, tol) for he in hes}
+            ids_at[node] = {he: which_stroke(branch_points(g, he, r), dense, tol) for he in hes}
         for he, x in spur_candidates(g, dt):
             e = g.edges[he[0]]
             node = e.u if he[1] == 0 else e.v
@@ -89,7 +89,7 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                     deg[e.v] -= 1
         for node, hes, dirs, r, rule in junctions(g, dt):
             tol = LABEL_TOL * max(r, r_scale)
-            ids = [_which(_branch_points(g, he, r), dense, tol) for he in hes]
+            ids = [which_stroke(branch_points(g, he, r), dense, tol) for he in hes]
             for i in range(len(hes)):
                 for j in range(i + 1, len(hes)):
                     if ids[i] < 0 or ids[j] < 0:
@@ -107,7 +107,7 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                 cut = max(1, int(r_med))
                 before = pts[lo : max(lo + 1, mid - cut)]
                 after = pts[min(hi, mid + cut) : hi + 1]
-                a, b = _which(before, dense, tol), _which(after, dense, tol)
+                a, b = which_stroke(before, dense, tol), which_stroke(after, dense, tol)
                 if a < 0 or b < 0:
                     continue
                 x = corner_features(pts, vs, k, arc, rule_cuts, r_med)

@@ -127,9 +127,9 @@ class LearnedDecomposer(SkeletonDecomposer):
     branches continue at a junction, which corners start a stroke) and the learned order
     (:mod:`calli.decompose.learned`); trained on hanzi, so other scripts get the pen reading."""
 
-    from calli.decompose.learned_seg import PRUNE_CONTINUE, PRUNE_PX
+    from calli.decompose.learned_seg import PRUNE_PX
 
-    recipe = FinishRecipe(prune_px=PRUNE_PX, prune_continue=PRUNE_CONTINUE)
+    recipe = FinishRecipe(prune_px=PRUNE_PX, prune_continue=True)
 
     def __init__(self, spec: DecomposeSpec) -> None:
         from calli.decompose import learned_seg
