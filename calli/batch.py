@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -298,6 +299,30 @@ def _quiet_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def worker_threads(workers: int) -> int:
+    """Native threads (BLAS, OpenMP, OpenCV) each of ``workers`` pool workers may use: the cores
+    this process may run on, shared out, at least one."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, (cores or 1) // workers)
+
+
+@contextmanager
+def _threads_for_fork(n: int) -> Iterator[None]:
+    """Native thread pools of this process set to ``n`` threads while workers fork from it, so
+    each worker inherits ``n``: workers that each start a thread per core fight over the cores.
+    Set here, in the parent, because resizing OpenBLAS's pool inside a forked child can hang."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        with threadpool_limits(limits=n):
+            yield
+    finally:
+        cv2.setNumThreads(before)
+
+
 def _pool_chunks(
     spec: Spec, chunks: list[list[Job]], workers: int
 ) -> Iterator[tuple[int, list[Result]]]:
@@ -305,8 +330,16 @@ def _pool_chunks(
 
     One chunk per worker is in flight. When a worker dies the pool breaks for every chunk in
     it; those go to a fresh pool and run there alone, one after another, so that a chunk
-    which kills its worker ``TRIES`` times is the one listed as failed.
+    which kills its worker ``TRIES`` times is the one listed as failed. Each worker gets its
+    share of the cores' native threads (:func:`worker_threads`).
     """
+    with _threads_for_fork(worker_threads(workers)):
+        yield from _pool_chunks_forked(spec, chunks, workers)
+
+
+def _pool_chunks_forked(
+    spec: Spec, chunks: list[list[Job]], workers: int
+) -> Iterator[tuple[int, list[Result]]]:
     import multiprocessing as mp
     from collections import deque
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait

@@ -87,12 +87,15 @@ def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
 
 def ink_distance(mask: np.ndarray) -> np.ndarray:
     """Each ink pixel's exact Euclidean distance to the nearest background pixel of the mask,
-    0 off the ink: (H, W) float64. OpenCV's exact transform, which equals scipy's
-    ``distance_transform_edt`` to float32 rounding in about a fifth of its time."""
+    0 off the ink: (H, W) float64, equal to scipy's ``distance_transform_edt`` in about a fifth
+    of its time. OpenCV's exact transform is right only to float32 rounding, and which rounding
+    depends on how many threads OpenCV runs; the squared distance between pixel centres is a
+    whole number, so rounding it gives the same exact distance whatever the thread count."""
     import cv2
 
     m = np.asarray(mask).astype(np.uint8)
-    return cv2.distanceTransform(m, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+    d = cv2.distanceTransform(m, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+    return np.sqrt(np.rint(d * d, out=d), out=d)
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:

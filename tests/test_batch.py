@@ -131,3 +131,22 @@ def test_ctrl_c_stops_the_batch_and_says_how_to_go_on(tmp_path, workers):
 def test_an_unknown_executor_is_refused(tmp_path):
     with pytest.raises(batch.InputError, match="unknown executor"):
         run_batch([], "skeleton", executor="spark")
+
+
+def test_each_pool_worker_gets_its_share_of_native_threads_and_the_driver_gets_its_own_back():
+    import cv2
+    from threadpoolctl import threadpool_info
+
+    assert batch.worker_threads(10**6) == 1
+    before = (cv2.getNumThreads(), [p["num_threads"] for p in threadpool_info()])
+    seen = mp.get_context("fork").Queue()
+    with batch._threads_for_fork(1):
+        child = mp.get_context("fork").Process(
+            target=lambda: seen.put(
+                (cv2.getNumThreads(), {p["num_threads"] for p in threadpool_info()})
+            )
+        )
+        child.start()
+        child.join(30)
+    assert seen.get(timeout=5) == (1, {1})
+    assert (cv2.getNumThreads(), [p["num_threads"] for p in threadpool_info()]) == before

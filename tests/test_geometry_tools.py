@@ -132,3 +132,21 @@ def test_sample_straight_is_sample_stroke_of_its_segments():
         )
     )
     assert np.array_equal(G.sample_straight(pts, 4.5), G.sample_stroke(stroke, 1.0))
+
+
+def test_ink_distance_is_the_exact_distance_whatever_opencv_threads():
+    import cv2
+    from scipy.ndimage import distance_transform_edt
+
+    rng = np.random.default_rng(7)
+    mask = cv2.GaussianBlur(rng.random((160, 200)), (0, 0), 4) > 0.5
+    threads = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(4)
+        many = G.ink_distance(mask)
+        cv2.setNumThreads(1)
+        one = G.ink_distance(mask)
+    finally:
+        cv2.setNumThreads(threads)
+    assert np.array_equal(many, one)
+    assert np.array_equal(one, distance_transform_edt(mask))
