@@ -38,11 +38,13 @@ def segment_array(stroke: Stroke) -> np.ndarray:
     return np.array([[*s.p0, *s.p1, *s.p2, s.w0, s.w1] for s in stroke.segments], dtype=float)
 
 
-def _sample_segments(a: np.ndarray, step: np.ndarray, opens: np.ndarray) -> np.ndarray:
+def _sample_segments(
+    a: np.ndarray, step: np.ndarray, opens: np.ndarray, which: list | None = None
+) -> np.ndarray:
     """Points along segments (N, 8) about ``step`` (N,) apart: (M, 3) of x, y, full width.
 
     A segment that does not open a stroke (``opens`` False) skips its first point, the joint
-    it shares with the one before.
+    it shares with the one before. ``which``, when given, gets the (M,) segment of each point.
     """
     p0, p1, p2 = a[:, None, 0:2], a[:, None, 2:4], a[:, None, 4:6]  # (N, 1, 2)
     tt = np.linspace(0.0, 1.0, 17)[None, :, None]  # arc length from 16 chords, as arc_length
@@ -54,6 +56,8 @@ def _sample_segments(a: np.ndarray, step: np.ndarray, opens: np.ndarray) -> np.n
     t = (np.arange(len(seg)) - first[seg]) / (n[seg] - 1)  # (M0,) 0..1 within each segment
     keep = opens[seg] | (t > 0)
     seg, t = seg[keep], t[keep][:, None]
+    if which is not None:
+        which.append(seg)
     xy = quad_bezier(a[seg, 0:2], a[seg, 2:4], a[seg, 4:6], t)
     w = a[seg, 6:7] + (a[seg, 7:8] - a[seg, 6:7]) * t
     return np.column_stack([xy, w])
@@ -223,25 +227,17 @@ def stamp_discs(img: np.ndarray, xyw: np.ndarray, scale: float = 1.0, value=1) -
         cv2.circle(img, centre, round(r * one), colour, -1, cv2.LINE_8, STAMP_SHIFT)
 
 
-def strokes_mask(strokes: Strokes, shape: tuple[int, int] | None = None) -> np.ndarray:
-    """The pixels whose centres lie inside the strokes' discs: (H, W) bool at the canvas size.
-
-    A fast 1× twin of ``calli.render.ink(strokes) > 0.5`` (no supersampling), for decisions made
-    inside the decomposer: the discs are stamped ``0.4`` radii apart along each stroke (their
-    union's edge then wavers by 2 % of a radius), with the pixel maths done in numpy.
-    """
-    import cv2
-
-    h, w = shape or (strokes.canvas.height_px, strokes.canvas.width_px)
-    img = np.zeros((h, w), np.uint8)
-    drawn = [st for st in strokes.strokes if st.segments]
+def _stamps(strokes: Strokes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The discs :func:`strokes_mask` stamps, in cv2's fixed point (``STAMP_SHIFT`` bits):
+    centre x, y, radius, and the index in ``strokes.strokes`` of each one's stroke: 4 × (M,)."""
+    drawn = [i for i, st in enumerate(strokes.strokes) if st.segments]
     if not drawn:
-        return img > 0
+        return tuple(np.zeros(0, np.int64) for _ in range(4))
     one = 1 << STAMP_SHIFT
     # every stroke's samples at once, each stroke at its own step
-    rows = [[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for st in drawn for g in st.segments]
+    rows = [[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for i in drawn for g in strokes.strokes[i].segments]
     a = np.array(rows, dtype=float)
-    n = np.array([len(st.segments) for st in drawn])
+    n = np.array([len(strokes.strokes[i].segments) for i in drawn])
     first = np.cumsum(n) - n
     step = np.repeat(
         [max(1.0, 0.2 * float(np.median(a[f : f + k, 6]))) for f, k in zip(first, n, strict=True)],
@@ -249,13 +245,59 @@ def strokes_mask(strokes: Strokes, shape: tuple[int, int] | None = None) -> np.n
     )
     opens = np.zeros(len(a), bool)
     opens[first] = True
-    xyw = _sample_segments(a, step, opens)
+    which: list[np.ndarray] = []
+    xyw = _sample_segments(a, step, opens, which)
+    owner = np.repeat(np.asarray(drawn), n)[which[0]]
     cx = np.round((xyw[:, 0] - 0.5) * one).astype(np.int64)
     cy = np.round((xyw[:, 1] - 0.5) * one).astype(np.int64)
     rr = np.round(np.maximum(xyw[:, 2] / 2.0, 0.5) * one).astype(np.int64)
+    return cx, cy, rr, owner
+
+
+def _stamp(img: np.ndarray, cx, cy, rr) -> None:
+    import cv2
+
     for x, y, r in zip(cx.tolist(), cy.tolist(), rr.tolist(), strict=True):
         cv2.circle(img, (x, y), r, 1, -1, cv2.LINE_8, STAMP_SHIFT)
+
+
+def strokes_mask(strokes: Strokes, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """The pixels whose centres lie inside the strokes' discs: (H, W) bool at the canvas size.
+
+    A fast 1× twin of ``calli.render.ink(strokes) > 0.5`` (no supersampling), for decisions made
+    inside the decomposer: the discs are stamped ``0.4`` radii apart along each stroke (their
+    union's edge then wavers by 2 % of a radius), with the pixel maths done in numpy.
+    """
+    h, w = shape or (strokes.canvas.height_px, strokes.canvas.width_px)
+    img = np.zeros((h, w), np.uint8)
+    cx, cy, rr, _ = _stamps(strokes)
+    _stamp(img, cx, cy, rr)
     return img > 0
+
+
+def stroke_masks(
+    strokes: Strokes, shape: tuple[int, int] | None = None
+) -> list[tuple[tuple[slice, slice], np.ndarray]]:
+    """Each stroke's own :func:`strokes_mask`, cut to the box of pixels it can reach: per stroke
+    ((rows, columns), bool crop), the crop empty for a stroke with no segments. The same
+    pixels as stamping each stroke alone on the whole canvas, a fraction of the work."""
+    h, w = shape or (strokes.canvas.height_px, strokes.canvas.width_px)
+    cx, cy, rr, owner = _stamps(strokes)
+    out = []
+    for i in range(len(strokes.strokes)):
+        on = owner == i
+        if not on.any():
+            out.append(((slice(0, 0), slice(0, 0)), np.zeros((0, 0), bool)))
+            continue
+        x, y, r = cx[on], cy[on], rr[on]
+        x0 = min(max(int(((x - r) >> STAMP_SHIFT).min()) - 1, 0), w)
+        y0 = min(max(int(((y - r) >> STAMP_SHIFT).min()) - 1, 0), h)
+        x1 = max(min(int(((x + r) >> STAMP_SHIFT).max()) + 2, w), x0)
+        y1 = max(min(int(((y + r) >> STAMP_SHIFT).max()) + 2, h), y0)
+        crop = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        _stamp(crop, x - (x0 << STAMP_SHIFT), y - (y0 << STAMP_SHIFT), r)
+        out.append(((slice(y0, y1), slice(x0, x1)), crop > 0))
+    return out
 
 
 def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:

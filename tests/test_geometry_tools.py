@@ -150,3 +150,25 @@ def test_ink_distance_is_the_exact_distance_whatever_opencv_threads():
         cv2.setNumThreads(threads)
     assert np.array_equal(many, one)
     assert np.array_equal(one, distance_transform_edt(mask))
+
+
+def test_stroke_masks_are_each_stroke_stamped_alone_cut_to_its_box():
+    from calli.formats import Canvas, Strokes
+
+    rng = np.random.default_rng(3)
+    strokes = []
+    for _ in range(12):  # some run off the canvas, one has no segments
+        pts = rng.uniform(-20, 140, (4, 2))
+        strokes.append(G.polyline_to_stroke(pts, np.full(4, rng.uniform(1, 30))))
+    strokes.insert(5, Stroke(()))
+    doc = Strokes(Canvas(120, 100), tuple(strokes))
+    crops = G.stroke_masks(doc)
+    assert len(crops) == len(strokes) and crops[5][1].size == 0
+    for (box, crop), one in zip(crops, strokes, strict=True):
+        alone = np.zeros((100, 120), bool)
+        alone[box] = crop
+        assert np.array_equal(alone, G.strokes_mask(Strokes(doc.canvas, (one,))))
+    union = np.zeros((100, 120), bool)
+    for box, crop in crops:
+        union[box] |= crop
+    assert np.array_equal(union, G.strokes_mask(doc)) and union.any()

@@ -39,6 +39,7 @@ from calli.geometry import (
     ink_distance,
     join_false_breaks,
     sample_stroke,
+    stroke_masks,
     strokes_mask,
 )
 
@@ -70,24 +71,26 @@ def ink_coverage(strokes: Strokes, mask: np.ndarray) -> float:
     return float((strokes_mask(strokes, mask.shape) & mask).sum() / n) if n else 1.0
 
 
-def _footprint(stroke: Stroke, shape: tuple[int, int]) -> np.ndarray:
-    return strokes_mask(Strokes(Canvas(shape[1], shape[0]), (stroke,)))
-
-
 def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int) -> list[Stroke]:
     """Drop strokes that add fewer than ``min_px`` glyph pixels no other stroke draws.
 
     Smallest contribution first, one at a time, so two overlapping strokes never both go.
     """
-    masks = [_footprint(s, mask.shape) & mask for s in strokes]
+    h, w = mask.shape
+    crops = stroke_masks(Strokes(Canvas(w, h), tuple(strokes)), mask.shape)
+    ink = [(box, crop & mask[box]) for box, crop in crops]
+    count = np.zeros(mask.shape, np.int32)
+    for box, m in ink:
+        count[box] += m
     keep = list(range(len(strokes)))
     while len(keep) > 1:
-        count = np.sum([masks[i] for i in keep], axis=0)
-        own = [(int((masks[i] & (count == 1)).sum()), i) for i in keep]
+        own = [(int((ink[i][1] & (count[ink[i][0]] == 1)).sum()), i) for i in keep]
         px, worst = min(own)
         if px >= min_px:
             break
         keep.remove(worst)
+        box, m = ink[worst]
+        count[box] -= m
     return [strokes[i] for i in keep]
 
 
