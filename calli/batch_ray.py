@@ -43,8 +43,13 @@ def _font_here(name: str, data: bytes) -> Path:
 
 def _chunk_task(work, spec: str, jobs: list, font: bytes | None, images: list) -> list:
     """What a Ray worker runs for one chunk: ``work`` (calli.batch.decompose_chunk) on glyphs
-    that come as bytes (see the module)."""
+    that come as bytes (see the module). The task holds one CPU: Ray gives it one OpenMP (and
+    so OpenBLAS) thread, and OpenCV gets one too."""
+    import cv2
+
     from calli.io import read_image_bytes
+
+    cv2.setNumThreads(1)
 
     if font is not None:
         local = _font_here(jobs[0].font.name, font)
