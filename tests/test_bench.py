@@ -179,3 +179,12 @@ def test_missing_client_is_one_clear_line(tmp_path, monkeypatch):
 )
 def test_builder_reproduces_the_committed_set():
     assert build.check(data_dir(), log=lambda m: None) == []
+
+
+def test_a_bare_bench_runs_the_default_first_and_no_method_twice():
+    from calli.bench.run import default_methods
+    from calli.decompose.spec import DEFAULT
+
+    methods = default_methods()
+    assert methods[0] == DEFAULT and methods[1] == "reference+fit" and methods[-1] == "gt"
+    assert len(set(methods)) == len(methods) and not any(m.startswith("model") for m in methods)

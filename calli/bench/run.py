@@ -65,6 +65,16 @@ register("gt", lambda image, glyph: gt.gt_strokes(glyph))
 register("sorted-gt", lambda image, glyph: gt.sorted_strokes(glyph))
 
 
+def default_methods() -> list[str]:
+    """What ``calli bench`` runs without ``--method``: the default for an image first, the
+    default for a known character, the other decomposers that need no torch, the ground truth
+    (``model+fit``, ~2 s a glyph, only when asked for)."""
+    from calli.decompose.spec import DEFAULT
+
+    rest = ["skeleton+fit+learned", "learned+fit", "skeleton+fit", "skeleton", "gt"]
+    return [DEFAULT, "reference+fit", *(m for m in rest if m != DEFAULT)]
+
+
 def resolve(name: str) -> tuple[str, Method]:
     """A row's canonical name and its method: a registered one, or a decompose spec."""
     if name in METHODS:

@@ -180,9 +180,10 @@ def bench(
         typer.Option(
             "--method",
             "-m",
-            help="gt, sorted-gt, or a decompose spec: skeleton, skeleton+fit, model,"
-            " model+fit, model+fit+rules (writing-rule order), model+fit:WEIGHTS (repeatable)."
-            "  \\[default: skeleton+fit, skeleton, model+fit, gt]",
+            help="gt, sorted-gt, or a decompose spec: skeleton, skeleton+fit, learned+fit,"
+            " reference+fit, model+fit, model+fit+rules (writing-rule order), model+fit:WEIGHTS"
+            " (repeatable).  \\[default: the default method first, then reference+fit, the"
+            " other methods that need no torch, and gt]",
         ),
     ] = None,
     set_name: Annotated[str, typer.Option("--set", help="Benchmark set.")] = "kaiti200",
@@ -208,7 +209,7 @@ def bench(
         from calli.bench import run as bench_run
         from calli.io import write_atomic
 
-        methods = method or ["skeleton+fit", "skeleton", "model+fit", "gt"]
+        methods = method or bench_run.default_methods()
         for p in (output, sheet):
             if p is not None and not p.parent.is_dir():
                 raise fail(f"{p}: the folder {p.parent} does not exist")
