@@ -75,6 +75,24 @@ def sample_straight(pts: np.ndarray, width: float, step_px: float = 1.0) -> np.n
     return _sample_segments(seg, np.full(len(seg), float(step_px)), opens)
 
 
+def sample_strokes(strokes: tuple[Stroke, ...] | list[Stroke], step_px: float = 1.0) -> list:
+    """:func:`sample_stroke` of each stroke, all in one pass: the same points, bit for bit."""
+    n = [len(st.segments) for st in strokes]
+    if not any(n):
+        return [np.zeros((0, 3)) for _ in strokes]
+    a = np.array(
+        [[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for st in strokes for g in st.segments], dtype=float
+    )
+    first = np.cumsum(n) - n
+    opens = np.zeros(len(a), bool)
+    opens[first[np.asarray(n) > 0]] = True
+    which: list[np.ndarray] = []
+    pts = _sample_segments(a, np.full(len(a), float(step_px)), opens, which)
+    owner = np.repeat(np.arange(len(n)), n)[which[0]]
+    cuts = np.searchsorted(owner, np.arange(1, len(n)))
+    return np.split(pts, cuts)
+
+
 def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
     """Points along a stroke about ``step_px`` apart: (M, 3) of x, y, full width (px).
 

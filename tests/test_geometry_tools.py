@@ -172,3 +172,15 @@ def test_stroke_masks_are_each_stroke_stamped_alone_cut_to_its_box():
     for box, crop in crops:
         union[box] |= crop
     assert np.array_equal(union, G.strokes_mask(doc)) and union.any()
+
+
+def test_sample_strokes_is_sample_stroke_of_each_bit_for_bit():
+    rng = np.random.default_rng(5)
+    strokes = [G.polyline_to_stroke(rng.uniform(0, 99, (k, 2)), np.full(k, 6.0)) for k in (2, 5, 9)]
+    strokes.insert(1, Stroke(()))
+    for step in (1.0, 2.5):
+        both = G.sample_strokes(strokes, step)
+        assert len(both) == len(strokes) and both[1].shape == (0, 3)
+        for got, one in zip(both, strokes, strict=True):
+            assert np.array_equal(got, G.sample_stroke(one, step))
+    assert [p.shape for p in G.sample_strokes([Stroke(())])] == [(0, 3)]

@@ -376,17 +376,16 @@ def reorder(strokes, path: str | None = None):
     """The same Strokes in the learned order (starting from their own order)."""
     from dataclasses import replace
 
-    from calli.geometry import sample_stroke
+    from calli.geometry import sample_strokes
 
     n = len(strokes.strokes)
     if n < 2:
         return strokes
     w = load(path)
     size = float(max(strokes.canvas.width_px, strokes.canvas.height_px))
-    lines = []
-    for st in strokes.strokes:
-        xy = sample_stroke(st, 1.0)[:, :2]
-        lines.append(xy if len(xy) else np.zeros((1, 2)))
+    lines = [
+        xy[:, :2] if len(xy) else np.zeros((1, 2)) for xy in sample_strokes(strokes.strokes, 1.0)
+    ]
     order = decode(pair_logits(w, lines, size))
     return replace(strokes, strokes=tuple(strokes.strokes[i] for i in order))
 
