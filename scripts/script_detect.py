@@ -1,15 +1,25 @@
-"""Measure the image features that tell pen lines from brush glyphs, on training renders only.
+"""Fit and check the image features that tell pen or script lines from brush glyphs.
 
-Hanzi: the first N characters of manifests/train_5000.txt in AR PL KaitiM GB and AR PL UKai.
-Latin: a-z, A-Z of Hershey faces that are not benchmark faces (scripts, scriptc, cursive).
-Prints each feature's range per class and the accuracy of calli.decompose.latin.image_script.
+The detector (:func:`calli.decompose.latin.image_script`) decides hanzi or Latin from the ink
+alone when the character is not known. It learns from training renders only:
 
-    python scripts/script_detect.py [N]     # check
-    python scripts/script_detect.py --fit   # fit the weights
+- hanzi: characters of manifests/train_5000.txt in AR PL KaitiM GB and AR PL UKai;
+- Latin letters: a-z, A-Z of Hershey faces that are not benchmark faces (the benchmark's are
+  the script faces), and of the Latin fonts below;
+- Latin words: the words below, set in those fonts.
+
+The fonts are Debian packages (fetched once into the cache): four script faces (Kristi, Ecolier
+court, TeX Gyre Chorus, URW Z003) and the italics of DejaVu and Noto. The check holds out other
+characters, other words, the odd Hershey faces and one more script face (Kaushan Script).
+Dancing Script, the face of the bundled cursive-word example, is used by neither.
+
+    python scripts/script_detect.py [N]     # check (N hanzi per Kai font, default 150)
+    python scripts/script_detect.py --fit   # fit, write weights/script-v1.json, check
 """
 
 import string
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -17,59 +27,167 @@ from calli.bench import hershey
 from calli.bench.build_latin import BENCH_FACES
 from calli.decompose import latin
 from calli.decompose.preprocess import prepare
-from calli.fonts import render_char
+from calli.fonts import load_font, render_char
 from calli.resources import data_dir
-from calli.sources import FONTS, ensure_font
+from calli.sources import FONTS, ensure_deb, ensure_font
 
 TRAIN_FACES = ("rowmans", "rowmand", "timesi", "timesr", "futural", "greek", "timesib")
+#: Latin faces: (Debian package, version, file inside it).
+SCRIPT_FONTS = {
+    "kristi": ("fonts-kristi", "20101220-1", "usr/share/fonts/truetype/kristi/Kristi.ttf"),
+    "ecolier": (
+        "fonts-ecolier-court",
+        "1.00-6",
+        "usr/share/fonts/truetype/ecolier-court/Ecolier-court.ttf",
+    ),
+    "chorus": (
+        "fonts-texgyre",
+        "20180621-6",
+        "usr/share/texmf/fonts/opentype/public/tex-gyre/texgyrechorus-mediumitalic.otf",
+    ),
+    "z003": (
+        "fonts-urw-base35",
+        "20200910-7",
+        "usr/share/fonts/opentype/urw-base35/Z003-MediumItalic.otf",
+    ),
+    "kaushan": (
+        "fonts-kaushanscript",
+        "1.02-2.1",
+        "usr/share/fonts/opentype/kaushanscript/KaushanScript-Regular.otf",
+    ),
+}
+PRINT_FONTS = (
+    "/usr/share/fonts/truetype/dejavu/DejaVuSerif-Italic.ttf",
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans-Oblique.ttf",
+    "/usr/share/fonts/truetype/noto/NotoSerif-Italic.ttf",
+    "/usr/share/fonts/truetype/noto/NotoSans-Italic.ttf",
+)
+FIT_FONTS = ("kristi", "ecolier", "chorus", "z003")
+CHECK_FONTS = ("kaushan", "kristi", "chorus")
+FIT_WORDS = [
+    "hello",
+    "world",
+    "minimum",
+    "brush",
+    "letter",
+    "ink",
+    "paper",
+    "write",
+    "stroke",
+    "order",
+    "robot",
+    "garden",
+    "summer",
+    "winter",
+    "yellow",
+    "quick",
+    "brown",
+    "fox",
+    "jumps",
+    "lazy",
+    "dog",
+    "music",
+    "river",
+    "stone",
+    "light",
+    "night",
+    "dream",
+    "smile",
+    "happy",
+    "water",
+]
+CHECK_WORDS = [
+    "apple",
+    "house",
+    "window",
+    "silver",
+    "orange",
+    "people",
+    "little",
+    "morning",
+    "forest",
+    "cloud",
+]
 
 
-def main(n: int = 150) -> None:
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text(encoding="utf-8").split()[:n]
-    rows = {"hanzi": [], "latin": []}
+def _latin_font(key: str) -> str:
+    package, version, path = SCRIPT_FONTS[key]
+    return str(ensure_deb(package, version) / path)
+
+
+def render_text(font_path: str, text: str, size: int = 160) -> np.ndarray:
+    """A word (or letter) as float grey, black on white, with room around it."""
+    from PIL import Image, ImageDraw
+
+    font = load_font(font_path, size)
+    x0, y0, x1, y1 = font.getbbox(text)
+    img = Image.new("L", (x1 - x0 + size, y1 - y0 + size), 255)
+    ImageDraw.Draw(img).text((size // 2 - x0, size // 2 - y0), text, font=font, fill=0)
+    return np.asarray(img, np.float32) / 255.0
+
+
+def masks(part: str, n: int) -> dict[str, list[np.ndarray]]:
+    """Working masks of the fit or the check part: {"hanzi": [...], "latin": [...], ...}."""
+    chars = (data_dir() / "manifests" / "train_5000.txt").read_text(encoding="utf-8").split()
+    fit = part == "fit"
+    out: dict[str, list[np.ndarray]] = {"hanzi": [], "latin": [], "latin words": []}
     for key in ("kaiti", "ukai"):
         font = ensure_font(key)
-        for ch in chars:
+        for ch in chars[n : 2 * n] if fit else chars[:n]:
             img = render_char(font, ch, 256, index=FONTS[key].index)
-            rows["hanzi"].append(prepare(img / 255.0).mask)
-    for face in TRAIN_FACES:
+            out["hanzi"].append(prepare(img / 255.0).mask)
+    for face in TRAIN_FACES[::2] if fit else TRAIN_FACES[1::2]:
         assert face not in BENCH_FACES
         font = hershey.read_face(hershey.font_dir() / f"{face}.jhf")
         for ch in string.ascii_letters:
             img = hershey.render(hershey.to_px(font[ch], 256, None))
-            rows["latin"].append(prepare(img / 255.0).mask)
-    for cls, masks in rows.items():
-        feats = [latin.image_features(m) for m in masks]
-        guess = [latin.image_script(m) for m in masks]
-        acc = np.mean([g == cls for g in guess])
-        print(f"{cls}: {len(masks)} glyphs, image_script right {100 * acc:.1f} %")
-        for k in feats[0]:
-            v = np.array([f[k] for f in feats])
-            print(
-                f"  {k}: min {v.min():.3f} p5 {np.percentile(v, 5):.3f} "
-                f"median {np.median(v):.3f} p95 {np.percentile(v, 95):.3f} max {v.max():.3f}"
-            )
+            out["latin"].append(prepare(img / 255.0).mask)
+    faces = [_latin_font(k) for k in (FIT_FONTS if fit else CHECK_FONTS)]
+    faces += list(PRINT_FONTS[::2] if fit else PRINT_FONTS[1::2])
+    letters = string.ascii_letters[::3] if fit else string.ascii_letters[1::3]
+    for face in faces:
+        for ch in letters:
+            out["latin"].append(prepare(render_text(face, ch)).mask)
+        for word in FIT_WORDS if fit else CHECK_WORDS:
+            out["latin words"].append(prepare(render_text(face, word)).mask)
+    return out
 
 
-def fit(n: int = 150, steps: int = 3000) -> None:
-    """Fit the logistic weights of image_script (printed for calli/decompose/latin.py)."""
-    import calli.decompose.latin as L
+def check(n: int = 150) -> dict[str, float]:
+    """Share called right (Latin, or hanzi for hanzi) of each class of the check part."""
+    from calli.io import read_image
 
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text(encoding="utf-8").split()
+    rows = masks("check", n)
+    rows["the cursive-word example"] = [
+        prepare(read_image(data_dir() / "examples" / "cursive-word.png")).mask
+    ]
+    out = {}
+    for cls, ms in rows.items():
+        want = "hanzi" if cls == "hanzi" else "latin"
+        out[cls] = float(np.mean([latin.image_script(m) == want for m in ms]))
+        print(f"{cls}: {len(ms)} glyphs, image_script right {100 * out[cls]:.1f} %")
+    return out
+
+
+def fit(n: int = 150, steps: int = 4000, hanzi_wrong: float = 0.01) -> None:
+    """Fit the logistic weights of image_script over :func:`latin.detect_terms`, and the margin
+    that calls at most ``hanzi_wrong`` of the training hanzi Latin; write them with their card
+    to weights/script-v1.json, then check them."""
+    import json
+    import time
+
+    from calli.io import write_atomic
+    from calli.resources import weights_dir
+
+    t0 = time.perf_counter()
+    rows = masks("fit", n)
     xs, ys = [], []
-    for key in ("kaiti", "ukai"):
-        font = ensure_font(key)
-        for ch in chars[n : 2 * n]:  # not the characters main() checks on
-            m = prepare(render_char(font, ch, 256, index=FONTS[key].index) / 255.0).mask
-            xs.append([L.image_features(m)[k] for k in L.FEATURES])
-            ys.append(0.0)
-    for face in TRAIN_FACES[::2]:
-        font = hershey.read_face(hershey.font_dir() / f"{face}.jhf")
-        for ch in string.ascii_letters:
-            m = prepare(hershey.render(hershey.to_px(font[ch], 256, None)) / 255.0).mask
-            xs.append([L.image_features(m)[k] for k in L.FEATURES])
-            ys.append(1.0)
-    x, y = np.array(xs), np.array(ys)
+    for cls, ms in rows.items():
+        for m in ms:
+            f = latin.image_features(m)
+            xs.append([f[k] for k in latin.FEATURES])
+            ys.append(0.0 if cls == "hanzi" else 1.0)
+    x, y = latin.detect_terms(np.array(xs)), np.array(ys)
     mean, scale = x.mean(0), x.std(0) + 1e-9
     z = (x - mean) / scale
     w, b = np.zeros(z.shape[1]), 0.0
@@ -79,16 +197,59 @@ def fit(n: int = 150, steps: int = 3000) -> None:
         g = (p - y) * weight
         w -= 0.1 * (z.T @ g / len(y) + 1e-3 * w)
         b -= 0.1 * g.mean()
-    acc = np.mean(((z @ w + b) > 0) == (y == 1))
-    print(f"fit on {len(y)} glyphs, training accuracy {100 * acc:.1f} %")
-    print("DETECT_MEAN =", np.round(mean, 5).tolist())
-    print("DETECT_SCALE =", np.round(scale, 5).tolist())
-    print("DETECT_W =", np.round(w, 5).tolist())
-    print("DETECT_B =", round(float(b), 5))
+    score = z @ w + b
+    margin = max(float(np.quantile(score[y == 0], 1 - hanzi_wrong)), 0.0)
+    acc = float(np.mean((score > margin) == (y == 1)))
+    recall = float(np.mean(score[y == 1] > margin))
+    print(f"fit on {int((y == 0).sum())} hanzi and {int(y.sum())} Latin renders")
+    print(f"training accuracy at the margin {margin:.2f}: {100 * acc:.1f} %")
+    card = {
+        "name": "script-v1",
+        "what": "hanzi or latin from the ink alone (calli.decompose.latin.image_script)",
+        "features": list(latin.FEATURES),
+        "terms": "the features, then every product of two, squares included (detect_terms)",
+        "mean": np.round(mean, 6).tolist(),
+        "scale": np.round(scale, 6).tolist(),
+        "w": np.round(w, 6).tolist(),
+        "b": round(float(b), 6),
+        "margin": round(margin, 4),
+        "fit": {
+            "model": f"logistic, classes weighted equally, L2 1e-3, {steps} steps of 0.1",
+            "margin": f"the {100 * (1 - hanzi_wrong):g}th percentile of the training hanzi",
+            "data": {k: len(v) for k, v in rows.items()},
+            "hanzi": f"train_5000 characters {n}-{2 * n - 1} in AR PL KaitiM GB and AR PL UKai",
+            "latin": "a-z, A-Z of Hershey faces " + ", ".join(TRAIN_FACES[::2]) + ", and every"
+            " third letter and the words "
+            + " ".join(FIT_WORDS)
+            + " in "
+            + ", ".join(FIT_FONTS)
+            + " and "
+            + ", ".join(Path(f).stem for f in PRINT_FONTS[::2]),
+            "training_accuracy": round(acc, 4),
+            "training_latin_recall": round(recall, 4),
+            "seconds": round(time.perf_counter() - t0, 1),
+        },
+    }
+    path = weights_dir() / latin.DETECT_WEIGHTS
+    write_atomic(path, json.dumps(card, indent=1, ensure_ascii=False) + "\n")
+    latin.detector.cache_clear()
+    card["check"] = {
+        "data": f"train_5000 characters 0-{n - 1}; Hershey faces "
+        + ", ".join(TRAIN_FACES[1::2])
+        + "; other letters and the words "
+        + " ".join(CHECK_WORDS)
+        + " in "
+        + ", ".join(CHECK_FONTS)
+        + " and "
+        + ", ".join(Path(f).stem for f in PRINT_FONTS[1::2]),
+        "right": {k: round(v, 4) for k, v in check(n).items()},
+    }
+    write_atomic(path, json.dumps(card, indent=1, ensure_ascii=False) + "\n")
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--fit"]:
         fit()
     else:
-        main(int(sys.argv[1]) if len(sys.argv) > 1 else 150)
+        check(int(sys.argv[1]) if len(sys.argv) > 1 else 150)

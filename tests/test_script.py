@@ -62,3 +62,13 @@ def test_pen_order_left_to_right_dot_last():
     right = np.array([[30.0, 10], [30, 50]])
     out = latin.order_pen([right, dot, stem])
     assert [o[0, 0] for o in out] == [10.0, 9.0, 30.0]
+
+
+def test_the_bundled_examples_are_read_in_their_script_from_the_ink_alone():
+    from calli.io import read_image
+    from calli.resources import data_dir
+
+    want = {"cursive-word": "latin", "yong": "hanzi", "long-ukai": "hanzi"}
+    for name, script in want.items():
+        mask = prepare(read_image(data_dir() / "examples" / f"{name}.png")).mask
+        assert latin.detect("auto", mask, None) == script, name

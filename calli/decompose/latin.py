@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import unicodedata
+from functools import cache
 
 import numpy as np
 
@@ -52,7 +53,10 @@ def script_of_char(ch: str) -> str:
 
 
 def image_features(mask: np.ndarray) -> dict[str, float]:
-    """What tells a pen-drawn line from a brush glyph: width spread and ink per box."""
+    """What tells a pen or script line from a brush glyph, for a letter or a whole word: width
+    spread, ink per box, how far from square (|log aspect|: a hanzi fills its square, a letter
+    is tall or a word wide), stroke width per ink height, free ends and junctions."""
+    import cv2
     from skimage.morphology import skeletonize
 
     from calli.geometry import ink_distance
@@ -65,42 +69,54 @@ def image_features(mask: np.ndarray) -> dict[str, float]:
     w = dt[sk] if sk.any() else dt[m]
     ys, xs = np.nonzero(m)
     h, wd = np.ptp(ys) + 1, np.ptp(xs) + 1
-    from scipy.ndimage import convolve
-
-    nb = convolve(sk.astype(np.uint8), np.ones((3, 3), np.uint8), mode="constant") * sk
+    kernel = np.ones((3, 3), np.float32)  # a skeleton pixel and its neighbours
+    nb = cv2.filter2D(sk.astype(np.uint8), -1, kernel, borderType=cv2.BORDER_CONSTANT) * sk
     return {
         "width_cv": float(np.std(w) / max(np.mean(w), 1e-9)),
         "fill": float(m.sum() / (h * wd)),
-        "log_aspect": float(np.log(h / wd)),
-        "width_rel": float(2 * np.median(w) / max(h, wd)),
+        "off_square": float(abs(np.log(h / wd))),
+        "width_h": float(2 * np.median(w) / h),
         "ends": float(np.sum(nb == 2)),
         "junctions": float(np.sum(nb >= 4)),
     }
 
 
+def detect_terms(x: np.ndarray) -> np.ndarray:
+    """The detector's terms of feature rows (..., F): the features, then every product of two
+    (squares included): (..., F + F(F+1)/2)."""
+    i, j = np.triu_indices(x.shape[-1])
+    return np.concatenate([x, x[..., i] * x[..., j]], axis=-1)
+
+
 def image_script(mask: np.ndarray) -> str:
-    """hanzi or latin from the ink alone: a logistic score over :func:`image_features`.
+    """hanzi or latin from the ink alone: a logistic score, quadratic in
+    :func:`image_features`.
 
-    A pen line keeps one width and a letter has few ends; a brush glyph varies in width and a
-    hanzi has many strokes. The weights were fitted by ``scripts/script_detect.py`` on training
-    renders only (train_5000 characters in the two Kai fonts, Hershey faces that are not
-    benchmark faces), never on a benchmark set.
+    A pen line keeps one width, a letter has few ends and a word is wide; a brush glyph varies
+    in width, fills its square and a hanzi has many strokes. The weights were fitted by
+    ``scripts/script_detect.py --fit`` on training renders only (train_5000 characters in the
+    two Kai fonts; letters and words of Hershey faces that are not benchmark faces and of
+    Debian's script and italic fonts), never on a benchmark set.
     """
+    d = detector()
     f = image_features(mask)
-    x = np.array([f[k] for k in FEATURES])
-    z = float((x - DETECT_MEAN) / DETECT_SCALE @ DETECT_W + DETECT_B)
-    return "latin" if z > DETECT_MARGIN else "hanzi"
+    z = (detect_terms(np.array([f[k] for k in d["features"]])) - d["mean"]) / np.array(d["scale"])
+    return "latin" if float(z @ np.array(d["w"]) + d["b"]) > d["margin"] else "hanzi"
 
 
-FEATURES = ("width_cv", "fill", "log_aspect", "width_rel", "ends", "junctions")
-# Fitted by ``python scripts/script_detect.py --fit`` (508 training renders, 97.0 % right there).
-DETECT_MEAN = np.array([0.23578, 0.26849, 0.11984, 0.06377, 12.15945, 25.76969])
-DETECT_SCALE = np.array([0.09654, 0.07931, 0.36061, 0.01883, 8.71984, 22.67218])
-DETECT_W = np.array([-0.90598, 1.64024, -0.34577, 1.38749, -3.26973, -1.96511])
-DETECT_B = -1.57074
-#: Latin only when the score is clear of hanzi: on 800 other training renders, 0.75 % of the
-#: hanzi score above it and 93.5 % of the Latin letters do (at 0: 2.1 % and 98.1 %).
-DETECT_MARGIN = 2.0
+FEATURES = ("width_cv", "fill", "off_square", "width_h", "ends", "junctions")
+#: The detector's weights and card (``scripts/script_detect.py --fit`` writes it).
+DETECT_WEIGHTS = "script-v1.json"
+
+
+@cache
+def detector() -> dict:
+    """The fitted detector: its features, the terms' mean and scale, weights, bias, margin."""
+    import json
+
+    from calli.resources import weights_dir
+
+    return json.loads((weights_dir() / DETECT_WEIGHTS).read_text(encoding="utf-8"))
 
 
 def detect(script: str, mask: np.ndarray, char: str | None) -> str:
