@@ -132,3 +132,55 @@ def test_sample_straight_is_sample_stroke_of_its_segments():
         )
     )
     assert np.array_equal(G.sample_straight(pts, 4.5), G.sample_stroke(stroke, 1.0))
+
+
+def test_ink_distance_is_the_exact_distance_whatever_opencv_threads():
+    import cv2
+    from scipy.ndimage import distance_transform_edt
+
+    rng = np.random.default_rng(7)
+    mask = cv2.GaussianBlur(rng.random((160, 200)), (0, 0), 4) > 0.5
+    threads = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(4)
+        many = G.ink_distance(mask)
+        cv2.setNumThreads(1)
+        one = G.ink_distance(mask)
+    finally:
+        cv2.setNumThreads(threads)
+    assert np.array_equal(many, one)
+    assert np.array_equal(one, distance_transform_edt(mask))
+
+
+def test_stroke_masks_are_each_stroke_stamped_alone_cut_to_its_box():
+    from calli.formats import Canvas, Strokes
+
+    rng = np.random.default_rng(3)
+    strokes = []
+    for _ in range(12):  # some run off the canvas, one has no segments
+        pts = rng.uniform(-20, 140, (4, 2))
+        strokes.append(G.polyline_to_stroke(pts, np.full(4, rng.uniform(1, 30))))
+    strokes.insert(5, Stroke(()))
+    doc = Strokes(Canvas(120, 100), tuple(strokes))
+    crops = G.stroke_masks(doc)
+    assert len(crops) == len(strokes) and crops[5][1].size == 0
+    for (box, crop), one in zip(crops, strokes, strict=True):
+        alone = np.zeros((100, 120), bool)
+        alone[box] = crop
+        assert np.array_equal(alone, G.strokes_mask(Strokes(doc.canvas, (one,))))
+    union = np.zeros((100, 120), bool)
+    for box, crop in crops:
+        union[box] |= crop
+    assert np.array_equal(union, G.strokes_mask(doc)) and union.any()
+
+
+def test_sample_strokes_is_sample_stroke_of_each_bit_for_bit():
+    rng = np.random.default_rng(5)
+    strokes = [G.polyline_to_stroke(rng.uniform(0, 99, (k, 2)), np.full(k, 6.0)) for k in (2, 5, 9)]
+    strokes.insert(1, Stroke(()))
+    for step in (1.0, 2.5):
+        both = G.sample_strokes(strokes, step)
+        assert len(both) == len(strokes) and both[1].shape == (0, 3)
+        for got, one in zip(both, strokes, strict=True):
+            assert np.array_equal(got, G.sample_stroke(one, step))
+    assert [p.shape for p in G.sample_strokes([Stroke(())])] == [(0, 3)]
