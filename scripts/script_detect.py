@@ -3,7 +3,10 @@
 The detector (:func:`calli.decompose.latin.image_script`) decides hanzi or Latin from the ink
 alone when the character is not known. It learns from training renders only:
 
-- hanzi: characters of manifests/train_5000.txt in AR PL KaitiM GB and AR PL UKai;
+- hanzi: characters of manifests/train_5000.txt in AR PL KaitiM GB and AR PL UKai, and every
+  other one of its characters written in at most five strokes (the simple hanzi a pen letter
+  is most easily taken for; the check has the rest); a third of the same in Noto Sans CJK and
+  Noto Serif CJK (print faces);
 - Latin letters: a-z, A-Z of Hershey faces that are not benchmark faces (the benchmark's are
   the script faces), and of the Latin fonts below;
 - Latin words: the words below, set in those fonts.
@@ -62,6 +65,12 @@ PRINT_FONTS = (
     "/usr/share/fonts/truetype/noto/NotoSerif-Italic.ttf",
     "/usr/share/fonts/truetype/noto/NotoSans-Italic.ttf",
 )
+#: Print-style CJK faces of Debian's fonts-noto-cjk (the Simplified Chinese face of each .ttc).
+CJK_FONTS = (
+    "/usr/share/fonts/opentype/noto/NotoSansCJK-Regular.ttc",
+    "/usr/share/fonts/opentype/noto/NotoSerifCJK-Regular.ttc",
+)
+CJK_INDEX = 2
 FIT_FONTS = ("kristi", "ecolier", "chorus", "z003")
 CHECK_FONTS = ("kaushan", "kristi", "chorus")
 FIT_WORDS = [
@@ -96,6 +105,8 @@ FIT_WORDS = [
     "happy",
     "water",
 ]
+#: Hanzi of at most this many strokes are a class of their own in the fit and the check.
+SIMPLE_STROKES = 5
 CHECK_WORDS = [
     "apple",
     "house",
@@ -126,16 +137,46 @@ def render_text(font_path: str, text: str, size: int = 160) -> np.ndarray:
     return np.asarray(img, np.float32) / 255.0
 
 
+def simple_hanzi(chars: list[str], most: int = SIMPLE_STROKES) -> list[str]:
+    """The characters of ``chars`` written in at most ``most`` strokes (hanzi-writer-data):
+    the hanzi a pen letter is most easily taken for."""
+    import json
+
+    from calli.sources import hanzi_writer_dir
+
+    root = hanzi_writer_dir()
+    return [
+        ch
+        for ch in chars
+        if len(json.loads((root / f"{ch}.json").read_text(encoding="utf-8"))["strokes"]) <= most
+    ]
+
+
 def masks(part: str, n: int) -> dict[str, list[np.ndarray]]:
     """Working masks of the fit or the check part: {"hanzi": [...], "latin": [...], ...}."""
     chars = (data_dir() / "manifests" / "train_5000.txt").read_text(encoding="utf-8").split()
     fit = part == "fit"
-    out: dict[str, list[np.ndarray]] = {"hanzi": [], "latin": [], "latin words": []}
+    out: dict[str, list[np.ndarray]] = {
+        "hanzi": [],
+        "simple hanzi": [],
+        "latin": [],
+        "latin words": [],
+    }
+    simple = simple_hanzi(chars)
     for key in ("kaiti", "ukai"):
         font = ensure_font(key)
-        for ch in chars[n : 2 * n] if fit else chars[:n]:
-            img = render_char(font, ch, 256, index=FONTS[key].index)
-            out["hanzi"].append(prepare(img / 255.0).mask)
+        for cls, some in (
+            ("hanzi", chars[n : 2 * n] if fit else chars[:n]),
+            ("simple hanzi", simple[::2] if fit else simple[1::2]),
+        ):
+            for ch in some:
+                img = render_char(font, ch, 256, index=FONTS[key].index)
+                out[cls].append(prepare(img / 255.0).mask)
+    if fit:  # print-style hanzi too: thin even strokes (sans) and thin-thick ones (serif)
+        for path in CJK_FONTS:
+            for ch in chars[n : 2 * n : 3] + simple[::6]:
+                img = render_char(path, ch, 256, index=CJK_INDEX)
+                out["hanzi"].append(prepare(img / 255.0).mask)
     for face in TRAIN_FACES[::2] if fit else TRAIN_FACES[1::2]:
         assert face not in BENCH_FACES
         font = hershey.read_face(hershey.font_dir() / f"{face}.jhf")
@@ -163,13 +204,13 @@ def check(n: int = 150) -> dict[str, float]:
     ]
     out = {}
     for cls, ms in rows.items():
-        want = "hanzi" if cls == "hanzi" else "latin"
+        want = "hanzi" if cls.endswith("hanzi") else "latin"
         out[cls] = float(np.mean([latin.image_script(m) == want for m in ms]))
         print(f"{cls}: {len(ms)} glyphs, image_script right {100 * out[cls]:.1f} %")
     return out
 
 
-def fit(n: int = 150, steps: int = 4000, hanzi_wrong: float = 0.01) -> None:
+def fit(n: int = 150, steps: int = 8000, hanzi_wrong: float = 0.01, l2: float = 1e-4) -> None:
     """Fit the logistic weights of image_script over :func:`latin.detect_terms`, and the margin
     that calls at most ``hanzi_wrong`` of the training hanzi Latin; write them with their card
     to weights/script-v1.json, then check them."""
@@ -186,7 +227,7 @@ def fit(n: int = 150, steps: int = 4000, hanzi_wrong: float = 0.01) -> None:
         for m in ms:
             f = latin.image_features(m)
             xs.append([f[k] for k in latin.FEATURES])
-            ys.append(0.0 if cls == "hanzi" else 1.0)
+            ys.append(0.0 if cls.endswith("hanzi") else 1.0)
     x, y = latin.detect_terms(np.array(xs)), np.array(ys)
     mean, scale = x.mean(0), x.std(0) + 1e-9
     z = (x - mean) / scale
@@ -195,7 +236,7 @@ def fit(n: int = 150, steps: int = 4000, hanzi_wrong: float = 0.01) -> None:
     for _ in range(steps):
         p = 1 / (1 + np.exp(-(z @ w + b)))
         g = (p - y) * weight
-        w -= 0.1 * (z.T @ g / len(y) + 1e-3 * w)
+        w -= 0.1 * (z.T @ g / len(y) + l2 * w)
         b -= 0.1 * g.mean()
     score = z @ w + b
     margin = max(float(np.quantile(score[y == 0], 1 - hanzi_wrong)), 0.0)
@@ -214,7 +255,7 @@ def fit(n: int = 150, steps: int = 4000, hanzi_wrong: float = 0.01) -> None:
         "b": round(float(b), 6),
         "margin": round(margin, 4),
         "fit": {
-            "model": f"logistic, classes weighted equally, L2 1e-3, {steps} steps of 0.1",
+            "model": f"logistic, classes weighted equally, L2 {l2:g}, {steps} steps of 0.1",
             "margin": f"the {100 * (1 - hanzi_wrong):g}th percentile of the training hanzi",
             "data": {k: len(v) for k, v in rows.items()},
             "hanzi": f"train_5000 characters {n}-{2 * n - 1} in AR PL KaitiM GB and AR PL UKai",

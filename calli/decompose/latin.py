@@ -55,7 +55,9 @@ def script_of_char(ch: str) -> str:
 def image_features(mask: np.ndarray) -> dict[str, float]:
     """What tells a pen or script line from a brush glyph, for a letter or a whole word: width
     spread, ink per box, how far from square (|log aspect|: a hanzi fills its square, a letter
-    is tall or a word wide), stroke width per ink height, free ends and junctions."""
+    is tall or a word wide), stroke width per ink height and in pixels, its 90th percentile
+    per median, free ends, junctions and pieces of ink (log counts), and the line's length in
+    ink heights."""
     import cv2
     from skimage.morphology import skeletonize
 
@@ -71,13 +73,19 @@ def image_features(mask: np.ndarray) -> dict[str, float]:
     h, wd = np.ptp(ys) + 1, np.ptp(xs) + 1
     kernel = np.ones((3, 3), np.float32)  # a skeleton pixel and its neighbours
     nb = cv2.filter2D(sk.astype(np.uint8), -1, kernel, borderType=cv2.BORDER_CONSTANT) * sk
+    pieces = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)[0] - 1
+    median = float(np.median(w))
     return {
         "width_cv": float(np.std(w) / max(np.mean(w), 1e-9)),
         "fill": float(m.sum() / (h * wd)),
         "off_square": float(abs(np.log(h / wd))),
-        "width_h": float(2 * np.median(w) / h),
-        "ends": float(np.sum(nb == 2)),
-        "junctions": float(np.sum(nb >= 4)),
+        "width_h": 2 * median / h,
+        "log_ends": float(np.log1p(np.sum(nb == 2))),
+        "log_junctions": float(np.log1p(np.sum(nb >= 4))),
+        "log_width": float(np.log(median + 0.5)),
+        "width_p90": float(np.percentile(w, 90)) / max(median, 1e-9),
+        "log_pieces": float(np.log1p(pieces)),
+        "length_h": float(sk.sum()) / h,
     }
 
 
@@ -104,7 +112,18 @@ def image_script(mask: np.ndarray) -> str:
     return "latin" if float(z @ np.array(d["w"]) + d["b"]) > d["margin"] else "hanzi"
 
 
-FEATURES = ("width_cv", "fill", "off_square", "width_h", "ends", "junctions")
+FEATURES = (
+    "width_cv",
+    "fill",
+    "off_square",
+    "width_h",
+    "log_ends",
+    "log_junctions",
+    "log_width",
+    "width_p90",
+    "log_pieces",
+    "length_h",
+)
 #: The detector's weights and card (``scripts/script_detect.py --fit`` writes it).
 DETECT_WEIGHTS = "script-v1.json"
 
