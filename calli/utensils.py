@@ -34,9 +34,45 @@ def wrap_deg(a: float | np.ndarray) -> float | np.ndarray:
     return -((180.0 - a) % 360.0 - 180.0)
 
 
-def _circle(cx: float, cy: float, r: float, a0: float, a1: float, n: int) -> np.ndarray:
-    t = np.linspace(a0, a1, n)
-    return np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+_COUNTS: dict[int, np.ndarray] = {}
+_UNIT: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _count(n: int) -> np.ndarray:
+    """0, 1, …, n − 1 as floats (cached: read only)."""
+    out = _COUNTS.get(n)
+    if out is None:
+        out = _COUNTS[n] = np.arange(n, dtype=float)
+    return out
+
+
+def _circle(
+    cx: float, cy: float, r: float, a0: float, a1: float, n: int, extra: int = 0
+) -> np.ndarray:
+    """n points of the arc a0 → a1 (both included) of the circle (cx, cy, r), then ``extra``
+    rows left for the caller. The angles are np.linspace(a0, a1, n)'s, computed as it
+    computes them, bit for bit, without its overhead (a footprint is drawn per pose)."""
+    t = _count(n)
+    if n > 1:
+        step = (a1 - a0) / (n - 1)
+        t = t * step if step != 0 else t / (n - 1) * (a1 - a0)
+        t += a0
+        t[-1] = a1
+    else:
+        t = t * (a1 - a0) + a0
+    out = np.empty((n + extra, 2))
+    out[:n, 0] = cx + r * np.cos(t)
+    out[:n, 1] = cy + r * np.sin(t)
+    return out
+
+
+def _unit_circle(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of np.linspace(0, 2π, n, endpoint=False) (cached: read only)."""
+    out = _UNIT.get(n)
+    if out is None:
+        t = _count(n) * (2 * math.pi / n)
+        out = _UNIT[n] = (np.cos(t), np.sin(t))
+    return out
 
 
 @dataclass(frozen=True)
@@ -66,9 +102,9 @@ class Brush:
         th = math.radians(theta_deg)
         half = math.acos(min(r / length, 1.0))  # tangent points sit at theta ± acos(r / l)
         n = max(8, int(2 * math.pi * r / 1.5))
-        arc = _circle(x, y, r, th + half, th + 2 * math.pi - half, n)
-        tip = np.array([[x + length * math.cos(th), y + length * math.sin(th)]])
-        return np.vstack([arc, tip])
+        out = _circle(x, y, r, th + half, th + 2 * math.pi - half, n, extra=1)
+        out[n] = (x + length * math.cos(th), y + length * math.sin(th))  # the tip
+        return out
 
     def width_px(self, r_px: float) -> float:
         """Line width when the tip trails straight behind the motion."""
@@ -128,10 +164,13 @@ class Fude:
         a = self.aspect * r
         th = math.radians(theta_deg)
         n = max(12, int(2 * math.pi * a / 1.5))
-        t = np.linspace(0, 2 * math.pi, n, endpoint=False)
-        ex, ey = a * np.cos(t), r * np.sin(t)
+        cos_t, sin_t = _unit_circle(n)
+        ex, ey = a * cos_t, r * sin_t
         c, s = math.cos(th), math.sin(th)
-        return np.column_stack([x + c * ex - s * ey, y + s * ex + c * ey])
+        out = np.empty((n, 2))
+        out[:, 0] = x + c * ex - s * ey
+        out[:, 1] = y + s * ex + c * ey
+        return out
 
     def width_px(self, r_px: float) -> float:
         return 2.0 * r_px  # major axis along the motion

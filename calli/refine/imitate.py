@@ -3,11 +3,21 @@
 SAC from the zero action finds little in a CPU-core budget (the brush policy shipped before
 this learnt to write the zero action). Yet searching the action directly, on the exact IoU of
 the whole glyph (calli.refine.choose.Writing), finds better writing: scripts/refine_headroom.py.
-So, on training glyphs, each stroke's action is searched as a ramp along the stroke (a start
-and an end value per action dimension, linear in the progress h that the state holds), stroke
-after stroke, the others as found so far; the states the writer passes through and the actions
-taken there are the examples, and the actor's mean is fitted to them (tanh(μ(s)) ≈ a, mean
-squared error). Only the actor learns here; SAC then continues from it, if asked.
+So, on training glyphs, each stroke's action is searched as a piecewise-linear function of the
+progress h that the state holds (``knots`` values per action dimension, evenly spaced in h;
+2 knots: a ramp from start to end), stroke after stroke, the others as found so far. The
+actor's mean is fitted to those actions (tanh(μ(s)) ≈ a, mean squared error) at the states the
+writer passes through.
+
+Cloning only the searched writing's own states teaches a copycat: the state holds the previous
+action, and along a searched stroke the action barely changes from one point to the next, so
+the cheapest fit repeats the previous action; written by the policy itself, a small error then
+feeds back and drifts (the brush policy shipped before this, cloned that way, lowered the IoU
+from 0.925 to 0.914 on its own, and to 0.925 with the previous action hidden from it). So the
+states are also gathered DAgger-style: ``dagger`` more rounds, each writing every stroke with
+the actor as fitted so far and labelling the states it reaches with the searched action at the
+same point, then fitting again on all the states so far. Only the actor learns here; SAC then
+continues from it, if asked.
 """
 
 from __future__ import annotations
@@ -19,82 +29,139 @@ import numpy as np
 from calli.refine.choose import Writing
 from calli.refine.glyphs import Glyph, trim_off_ink
 from calli.refine.writer import StrokeWriter
+from calli.utensils import wrap_deg
 
 LEVELS = (-1.0, -0.6, -0.3, -0.15, 0.0, 0.15, 0.3, 0.6, 1.0)
 
 
-def ramp_poses(env: StrokeWriter, k: int, ramp: np.ndarray) -> tuple[np.ndarray, list, list]:
-    """Stroke k written with the ramp (start values, end values): poses (trimmed as refine
-    trims them), and the states and actions along the way."""
-    dim = env.act_dim
-    a0, a1 = ramp[:dim], ramp[dim:]
-    seen_obs, seen_act = [], []
+def residual_poses(env: StrokeWriter, k: int, acts: np.ndarray) -> np.ndarray:
+    """The poses (N, 4) stroke k of the env's first glyph is written with when the action at
+    point i is ``acts[i]`` (N, |a|): StrokeWriter.place for every point at once, untrimmed."""
+    env._begin(env.glyphs[0], k)
+    base, v = env.base, env.V
+    a = np.clip(np.asarray(acts, float), -1.0, 1.0)
+    nrm = np.column_stack([-v[:, 1], v[:, 0]])
+    xy = base[:, :2] + env.off_px * (a[:, :1] * v + a[:, 1:2] * nrm)
+    size, theta, j = base[:, 2].copy(), base[:, 3].copy(), 2
+    if env.tool.has_size:
+        dr, j = a[:, j], j + 1
+        pressed = np.clip(base[:, 2] + dr * env.size_px, 0.5, env.cap)
+        size = np.where(dr != 0, pressed, size)
+    if env.tool.controls_theta:
+        dt = a[:, j]
+        theta = np.where(dt != 0, wrap_deg(base[:, 3] + dt * env.tool.residual_turn_deg), theta)
+    return np.column_stack([xy, size, theta])
 
-    def act(obs):
-        a = a0 + (a1 - a0) * obs[0]  # obs[0]: the progress h of the point being written
-        seen_obs.append(obs)
-        seen_act.append(a)
-        return a
 
-    poses = env.follow(0, k, act)
-    return trim_off_ink(poses.copy(), env.glyphs[0].dist), seen_obs, seen_act
+def knot_actions(n: int, knots: np.ndarray) -> np.ndarray:
+    """Actions (n, |a|) linear in the progress h = i / (n - 1) between ``knots`` (K, |a|)
+    evenly spaced in h."""
+    h = np.arange(n) / max(n - 1, 1)
+    hk = np.linspace(0.0, 1.0, len(knots))
+    return np.column_stack([np.interp(h, hk, knots[:, d]) for d in range(knots.shape[1])])
+
+
+def states_along(env: StrokeWriter, k: int, act: Callable[[int, np.ndarray], np.ndarray]):
+    """Stroke k written with ``act(i, obs)``: the poses (trimmed as refine trims them) and the
+    states (N, 14) at each point."""
+    seen = []
+
+    def step(obs):
+        seen.append(obs)
+        return act(len(seen) - 1, obs)
+
+    poses = env.follow(0, k, step)
+    return trim_off_ink(poses.copy(), env.glyphs[0].dist), np.array(seen, np.float32)
 
 
 def search_glyph(
-    tool: str, glyph: Glyph, env_kwargs: dict, passes: int = 1
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """The searched ramps of one glyph's strokes: (states (M, 14), actions (M, |a|), IoU of
-    the unrefined writing, IoU of the searched one)."""
+    tool: str,
+    glyph: Glyph,
+    env_kwargs: dict,
+    knots: int = 2,
+    passes: int = 1,
+    dims: Sequence[int] | None = None,
+) -> tuple[list[np.ndarray], float, float]:
+    """The searched actions of one glyph's strokes, one (N_k, |a|) array per stroke, with the
+    IoU of the unrefined writing and of the searched one. ``knots`` 0: one knot at every
+    point; ``dims``: the action dimensions searched (default: all; the others stay 0)."""
     env = StrokeWriter(tool, [glyph], **{**env_kwargs, "scope": "territory"})
-    dim = env.act_dim
-    zero = np.zeros(2 * dim)
+    dim, dist = env.act_dim, glyph.dist
+    n_pts = [len(p) for p in glyph.points]
+
+    def poses(k: int, kn: np.ndarray) -> np.ndarray:
+        return trim_off_ink(residual_poses(env, k, knot_actions(n_pts[k], kn)), dist)
+
+    per = [knots if knots > 0 else n for n in n_pts]  # 0: a knot at every point
     writing = Writing(
-        env.tool, glyph.mask, [ramp_poses(env, k, zero)[0] for k in range(len(glyph.points))]
+        env.tool, glyph.mask, [poses(k, np.zeros((per[k], dim))) for k in range(len(n_pts))]
     )
-    start = writing.iou
-    obs, acts = [], []
-    for k in range(len(glyph.points)):
-        best, score = zero.copy(), writing.iou
+    start, found = writing.iou, []
+    for k in range(len(n_pts)):
+        best, score = np.zeros((per[k], dim)), writing.iou
         for _ in range(passes):
-            for d in range(2 * dim):
-                for v in LEVELS:
-                    if v == best[d]:
-                        continue
-                    cand = best.copy()
-                    cand[d] = v
-                    s = writing.iou_with(k, ramp_poses(env, k, cand)[0])
-                    if s > score:
-                        best, score = cand, s
-        poses, o, a = ramp_poses(env, k, best)
-        writing.set(k, poses)
-        obs += o
-        acts += a
-    return np.array(obs, np.float32), np.array(acts, np.float32), start, writing.iou
+            for d in range(dim) if dims is None else dims:
+                for q in range(per[k]):
+                    for v in LEVELS:
+                        if v == best[q, d]:
+                            continue
+                        cand = best.copy()
+                        cand[q, d] = v
+                        s = writing.iou_with(k, poses(k, cand))
+                        if s > score:
+                            best, score = cand, s
+        writing.set(k, poses(k, best))
+        found.append(knot_actions(n_pts[k], best))
+    return found, start, writing.iou
 
 
 def searched_examples(
     tool: str,
     glyphs: Sequence[Glyph],
     env_kwargs: dict,
+    knots: int = 2,
     progress: Callable[[int, int], None] | None = None,
-) -> tuple[np.ndarray, np.ndarray, dict]:
-    """States and searched actions over many glyphs, and what the search reached."""
-    obs, acts, before, after = [], [], [], []
+) -> tuple[list[list[np.ndarray]], dict]:
+    """The searched actions of many glyphs (per glyph, per stroke), and what the search reached."""
+    found, before, after = [], [], []
     for i, g in enumerate(glyphs):
-        o, a, b, c = search_glyph(tool, g, env_kwargs)
-        obs.append(o)
-        acts.append(a)
+        a, b, c = search_glyph(tool, g, env_kwargs, knots)
+        found.append(a)
         before.append(b)
         after.append(c)
         if progress is not None:
             progress(i + 1, len(glyphs))
     info = {
         "glyphs": len(glyphs),
-        "examples": int(sum(len(o) for o in obs)),
+        "knots": knots,
         "iou_unrefined": float(np.mean(before)),
         "iou_searched": float(np.mean(after)),
     }
-    return np.concatenate(obs), np.concatenate(acts), info
+    return found, info
+
+
+def gather(
+    tool: str,
+    glyphs: Sequence[Glyph],
+    found: list[list[np.ndarray]],
+    env_kwargs: dict,
+    act: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """States and labels: every stroke written by ``act`` (None: by its searched actions),
+    each state labelled with the searched action at its point; and the mean glyph IoU of
+    that writing (exact, calli.refine.choose.Writing)."""
+    obs, labels, ious = [], [], []
+    for g, acts in zip(glyphs, found, strict=True):
+        env = StrokeWriter(tool, [g], **{**env_kwargs, "scope": "territory"})
+        written = []
+        for k, a in enumerate(acts):
+            chosen = (lambda i, o, a=a: a[i]) if act is None else (lambda i, o: act(o))
+            poses, seen = states_along(env, k, chosen)
+            written.append(poses)
+            obs.append(seen)
+            labels.append(a[: len(seen)])
+        ious.append(Writing(env.tool, g.mask, written).iou)
+    return np.concatenate(obs), np.concatenate(labels).astype(np.float32), float(np.mean(ious))
 
 
 def clone_into(actor, obs: np.ndarray, acts: np.ndarray, steps: int, seed: int = 0) -> float:
@@ -120,15 +187,30 @@ def clone_into(actor, obs: np.ndarray, acts: np.ndarray, steps: int, seed: int =
 
 def warm_start(algo, tool: str, glyphs: Sequence[Glyph], settings, seed: int) -> dict:
     """Behaviour cloning of searched actions into a SAC algorithm's actor, before SAC: on
-    ``settings.imitate_glyphs`` glyphs drawn (seeded) from ``glyphs``. What it found and fitted."""
+    ``settings.imitate_glyphs`` glyphs drawn (seeded) from ``glyphs``, with
+    ``settings.imitate_dagger`` DAgger rounds. What it found and fitted."""
     import time
+
+    from calli.refine.sac import actor_fn
 
     t = time.monotonic()
     rng = np.random.default_rng(seed + 20_000)
     n = min(settings.imitate_glyphs, len(glyphs))
-    pick = sorted(int(i) for i in rng.choice(len(glyphs), n, replace=False))
+    pick = [glyphs[i] for i in sorted(int(i) for i in rng.choice(len(glyphs), n, replace=False))]
     env_kwargs = {"max_offset": settings.max_offset, "size_offset": settings.size_offset}
-    obs, acts, info = searched_examples(tool, [glyphs[i] for i in pick], env_kwargs)
-    info["mse"] = clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed)
+    found, info = searched_examples(tool, pick, env_kwargs, settings.imitate_knots)
+    obs, acts, _ = gather(tool, pick, found, env_kwargs)
+    info["examples"] = [len(obs)]
+    info["mse"] = [clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed)]
+    info["iou_policy"] = []
+    for r in range(settings.imitate_dagger):
+        o, a, score = gather(tool, pick, found, env_kwargs, actor_fn(algo))
+        info["iou_policy"].append(score)
+        obs, acts = np.concatenate([obs, o]), np.concatenate([acts, a])
+        info["examples"].append(len(obs))
+        mse = clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed + r + 1)
+        info["mse"].append(mse)
+    if settings.imitate_dagger:
+        info["iou_policy"].append(gather(tool, pick, found, env_kwargs, actor_fn(algo))[2])
     info["seconds"] = round(time.monotonic() - t, 1)
     return info

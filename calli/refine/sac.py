@@ -115,7 +115,13 @@ class SACSettings:
     """Training glyphs on which residual actions are searched to warm-start the actor by
     behaviour cloning before SAC (calli.refine.imitate); 0: none."""
     imitate_steps: int = 3000
-    """Gradient steps of that behaviour cloning."""
+    """Gradient steps of that behaviour cloning (per round)."""
+    imitate_knots: int = 2
+    """Knots of the searched actions per action dimension, evenly spaced along the stroke
+    (2: a ramp from start to end)."""
+    imitate_dagger: int = 0
+    """DAgger rounds after the first fit: the actor writes the glyphs itself and the states it
+    reaches are labelled with the searched actions (calli.refine.imitate)."""
     threads: int = 1
     """torch threads (the machine is shared)."""
     env_kwargs: dict = field(default_factory=dict)

@@ -1,0 +1,53 @@
+"""The warm start's search: the poses it scores are the ones the writer places, and it never
+scores below the unrefined writing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calli.refine.choose import Writing
+from calli.refine.glyphs import Glyph, synthetic_glyphs, trim_off_ink
+from calli.refine.imitate import knot_actions, residual_poses, search_glyph, states_along
+from calli.refine.writer import OBS_DIM, StrokeWriter
+
+
+@pytest.fixture(scope="module")
+def glyphs():
+    return [Glyph.from_strokes(s) for s in synthetic_glyphs(3, seed=4)]
+
+
+@pytest.mark.parametrize("tool", ["brush", "fude", "marker"])
+def test_residual_poses_are_the_writers_poses(tool, glyphs):
+    rng = np.random.default_rng(0)
+    for g in glyphs:
+        env = StrokeWriter(tool, [g])
+        for k, p in enumerate(g.points):
+            acts = rng.uniform(-1.2, 1.2, (len(p), env.act_dim))
+            acts[rng.random(acts.shape) < 0.3] = 0.0  # zeros keep the unrefined value exactly
+            followed, seen = states_along(env, k, lambda i, o, a=acts: a[i])
+            assert seen.shape == (len(p), OBS_DIM)
+            it = iter(acts)
+            want = trim_off_ink(env.follow(0, k, lambda o, it=it: next(it)).copy(), g.dist)
+            np.testing.assert_array_equal(followed, want)
+            got = trim_off_ink(residual_poses(env, k, acts), g.dist)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_knots_interpolate_along_the_stroke():
+    kn = np.array([[0.0, 1.0], [1.0, -1.0], [0.0, 0.0]])
+    a = knot_actions(5, kn)
+    np.testing.assert_allclose(a[:, 0], [0, 0.5, 1, 0.5, 0])
+    np.testing.assert_allclose(a[:, 1], [1, 0, -1, -0.5, 0])
+    every = np.arange(6.0)[:, None]
+    np.testing.assert_allclose(knot_actions(6, every), every)
+
+
+@pytest.mark.parametrize("knots", [2, 0])
+def test_search_never_scores_below_unrefined(knots, glyphs):
+    g = glyphs[0]
+    found, before, after = search_glyph("brush", g, {}, knots)
+    assert after >= before
+    env = StrokeWriter("brush", [g])
+    poses = [trim_off_ink(residual_poses(env, k, a), g.dist) for k, a in enumerate(found)]
+    assert Writing(env.tool, g.mask, poses).iou == pytest.approx(after)
