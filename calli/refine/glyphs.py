@@ -146,8 +146,11 @@ def bilinear(img: np.ndarray, x: float, y: float) -> float:
     x, y = min(max(x, 0.0), w - 1.001), min(max(y, 0.0), h - 1.001)
     x0, y0 = int(x), int(y)
     fx, fy = x - x0, y - y0
-    a = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    b = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    # in float64 whatever x and y are (a float32 image times a Python float stays float32)
+    p00, p01 = float(img[y0, x0]), float(img[y0, x0 + 1])
+    p10, p11 = float(img[y0 + 1, x0]), float(img[y0 + 1, x0 + 1])
+    a = p00 * (1 - fx) + p01 * fx
+    b = p10 * (1 - fx) + p11 * fx
     return float(a * (1 - fy) + b * fy)
 
 

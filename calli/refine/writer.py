@@ -262,14 +262,15 @@ class StrokeWriter:
 
     def _split(self, action: np.ndarray) -> tuple[float, float, float, float]:
         """(δ_along, δ_across, δr, δθ) of an action, 0 where the tool has no such dimension."""
-        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        # np.clip's values, without its overhead (an action is split at every step)
+        a = [min(max(v, -1.0), 1.0) for v in np.asarray(action, dtype=float).tolist()]
         k = 2
         dr = dt = 0.0
         if self.tool.has_size:
-            dr, k = float(a[k]), k + 1
+            dr, k = a[k], k + 1
         if self.tool.controls_theta:
-            dt = float(a[k])
-        return float(a[0]), float(a[1]), dr, dt
+            dt = a[k]
+        return a[0], a[1], dr, dt
 
     # ------------------------------------------------------------------ one step
 
@@ -277,14 +278,15 @@ class StrokeWriter:
         """The pose (x, y, size, θ, r) the action gives at the current point (no stamping): the
         unrefined pose moved by the residual action; r is the contour distance there."""
         da, dx, dr, dt = self._split(action)
-        bx, by, bsize, btheta = self.base[self.i]
-        v = self.V[self.i]
-        nrm = np.array([-v[1], v[0]])
-        pos = np.array([bx, by]) + self.off_px * (da * v + dx * nrm)
-        r = min(bilinear(self.g.dist, pos[0], pos[1]), self.cap)
+        bx, by, bsize, btheta = self.base[self.i].tolist()
+        vx, vy = self.V[self.i].tolist()
+        # the offset (da·v + dx·n) · off_px with n = (−v_y, v_x), coordinate by coordinate
+        x = bx + self.off_px * (da * vx + dx * -vy)
+        y = by + self.off_px * (da * vy + dx * vx)
+        r = min(bilinear(self.g.dist, x, y), self.cap)
         size = min(max(bsize + dr * self.size_px, 0.5), self.cap) if dr else bsize
         theta = float(wrap_deg(btheta + dt * self.tool.residual_turn_deg)) if dt else btheta
-        return np.array([pos[0], pos[1], size, theta, r])
+        return np.array([x, y, size, theta, r])
 
     def step(self, action) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Write the current point with ``action``: (obs, reward, terminated, False, info)."""
