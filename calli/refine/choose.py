@@ -36,12 +36,12 @@ class _Ink:
         self.y0 = self.x0 = 0
         self.m: np.ndarray | None = None
         shapes, prev = [], None
-        for x, y, r, th in np.asarray(poses, float):  # as calli.render._draw_footprints
+        for x, y, r, th in np.asarray(poses, float).tolist():  # as render._draw_footprints
             poly = tool.polygon(x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss)
             shape = (
                 poly
                 if prev is None
-                else cv2.convexHull(np.vstack([prev, poly]).astype(np.float32))[:, 0]
+                else cv2.convexHull(np.concatenate((prev, poly)).astype(np.float32))[:, 0]
             )
             shapes.append(np.round(shape * _ONE).astype(np.int32))
             prev = poly
