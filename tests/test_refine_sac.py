@@ -120,3 +120,17 @@ def test_imitation_warm_start_finds_the_offset(tmp_path):
     assert found["iou_searched"] > found["iou_unrefined"] + 0.05
     first = card["scores"][0]
     assert first["iou"] > first["zero_action"]["iou"] + 0.03, first
+
+
+def test_train_refine_defaults_to_the_shipped_recipe():
+    """calli train refine --tool T, without --config, trains with the shipped card's settings."""
+    from dataclasses import asdict
+
+    from calli.refine.infer import default_weights
+    from calli.refine.sac import shipped_settings
+
+    for tool in ("brush", "fude", "marker"):
+        card = json.loads(default_weights(tool).with_suffix(".json").read_text())
+        got = asdict(shipped_settings(tool))
+        for k, v in card["settings"].items():
+            assert got[k] == (tuple(v) if isinstance(got[k], tuple) else v), (tool, k)

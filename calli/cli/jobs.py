@@ -129,7 +129,10 @@ def train_refine(
         "runs/refine"
     ),
     config: Annotated[
-        Path | None, typer.Option("--config", help="SACSettings JSON (default: the recipe).")
+        Path | None,
+        typer.Option(
+            "--config", help="SACSettings JSON (default: the shipped policy's, from its card)."
+        ),
     ] = None,
     manifest: Annotated[str, typer.Option("--manifest", help="Training manifest.")] = "train_1000",
     coarse: Annotated[
@@ -145,11 +148,13 @@ def train_refine(
         from dataclasses import replace
 
         from calli.decompose.methods import make
-        from calli.refine.sac import SACSettings, train_policy, training_glyphs
+        from calli.refine.sac import SACSettings, shipped_settings, train_policy, training_glyphs
         from calli.settings import settings_from
 
         settings = (
-            settings_from(SACSettings, _read_text(config), strict=True) if config else SACSettings()
+            settings_from(SACSettings, _read_text(config), strict=True)
+            if config
+            else shipped_settings(tool)
         )
         if steps:
             settings = replace(settings, total_steps=steps)

@@ -138,6 +138,18 @@ class SACSettings:
         }
 
 
+def shipped_settings(tool: str) -> SACSettings:
+    """The settings the shipped policy of ``tool`` was trained with (its card's), so that
+    ``calli train refine --tool T`` reproduces it; the defaults where no card is shipped."""
+    from calli.refine.infer import default_weights
+    from calli.settings import settings_from
+
+    card = default_weights(tool).with_suffix(".json")
+    if not card.is_file():
+        return SACSettings()
+    return settings_from(SACSettings, json.loads(card.read_text()).get("settings", {}))
+
+
 def prepare_glyphs(glyphs: Sequence[Strokes | Glyph], settings: SACSettings) -> list[Glyph]:
     """Decode masks and distances once; every env of a run shares them."""
     out = []
