@@ -50,9 +50,10 @@ def main() -> None:
     )
     card["limitations"] = (
         f"Trained on {card['data']['train_glyphs']} Kaiti glyphs (256 px) with coarse strokes from "
-        f"{', '.join(card['data']['decomposers'])}, for a fixed wall-clock budget on one shared "
-        "CPU core (niced, beside other jobs); the state sees the glyph only through the contour "
-        "distances r and d."
+        f"{', '.join(card['data']['decomposers'])}"
+        + (", for a fixed wall-clock budget" if args.minutes else "")
+        + " on one shared CPU core (niced, beside other jobs); the state sees the glyph only "
+        "through the contour distances r and d."
     )
     minutes = f" --minutes {args.minutes:g}" if args.minutes else ""
     card["recipe"] = args.recipe or (
