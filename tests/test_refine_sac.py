@@ -134,3 +134,25 @@ def test_train_refine_defaults_to_the_shipped_recipe():
         got = asdict(shipped_settings(tool))
         for k, v in card["settings"].items():
             assert got[k] == (tuple(v) if isinstance(got[k], tuple) else v), (tool, k)
+
+
+def test_dagger_rounds_write_the_searched_offset(tmp_path):
+    """Knots and DAgger rounds: the cloned actor, writing the glyph itself, beats the zero
+    action there, and every round is recorded on the card."""
+    s = tiny_settings(
+        total_steps=300,
+        warmup_steps=100,
+        zero_init_mean=True,
+        init_log_sigma=-1.6,
+        actor_delay=10**6,
+        imitate_glyphs=1,
+        imitate_steps=300,
+        imitate_knots=3,
+        imitate_dagger=2,
+    )
+    path = train_policy("brush", [shifted_glyph()], s, seed=0, out_dir=tmp_path)
+    found = json.loads(path.with_suffix(".json").read_text())["data"]["imitation"]
+    assert found["knots"] == 3
+    assert len(found["examples"]) == len(found["mse"]) == 3
+    assert len(found["iou_policy"]) == 3
+    assert found["iou_policy"][-1] > found["iou_unrefined"] + 0.03, found
