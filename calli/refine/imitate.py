@@ -185,13 +185,19 @@ def clone_into(actor, obs: np.ndarray, acts: np.ndarray, steps: int, seed: int =
     return float(loss.detach())
 
 
-def warm_start(algo, tool: str, glyphs: Sequence[Glyph], settings, seed: int) -> dict:
+def warm_start(
+    algo,
+    tool: str,
+    glyphs: Sequence[Glyph],
+    settings,
+    seed: int,
+    act: Callable[[np.ndarray], np.ndarray],
+) -> dict:
     """Behaviour cloning of searched actions into a SAC algorithm's actor, before SAC: on
     ``settings.imitate_glyphs`` glyphs drawn (seeded) from ``glyphs``, with
-    ``settings.imitate_dagger`` DAgger rounds. What it found and fitted."""
+    ``settings.imitate_dagger`` DAgger rounds; ``act(obs)`` is the actor's deterministic
+    action as it stands (calli.refine.sac.actor_fn). What it found and fitted."""
     import time
-
-    from calli.refine.sac import actor_fn
 
     t = time.monotonic()
     rng = np.random.default_rng(seed + 20_000)
@@ -204,13 +210,13 @@ def warm_start(algo, tool: str, glyphs: Sequence[Glyph], settings, seed: int) ->
     info["mse"] = [clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed)]
     info["iou_policy"] = []
     for r in range(settings.imitate_dagger):
-        o, a, score = gather(tool, pick, found, env_kwargs, actor_fn(algo))
+        o, a, score = gather(tool, pick, found, env_kwargs, act)
         info["iou_policy"].append(score)
         obs, acts = np.concatenate([obs, o]), np.concatenate([acts, a])
         info["examples"].append(len(obs))
         mse = clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed + r + 1)
         info["mse"].append(mse)
     if settings.imitate_dagger:
-        info["iou_policy"].append(gather(tool, pick, found, env_kwargs, actor_fn(algo))[2])
+        info["iou_policy"].append(gather(tool, pick, found, env_kwargs, act)[2])
     info["seconds"] = round(time.monotonic() - t, 1)
     return info

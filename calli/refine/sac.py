@@ -141,10 +141,10 @@ class SACSettings:
 def shipped_settings(tool: str) -> SACSettings:
     """The settings the shipped policy of ``tool`` was trained with (its card's), so that
     ``calli train refine --tool T`` reproduces it; the defaults where no card is shipped."""
-    from calli.refine.infer import default_weights
+    from calli.resources import weights_dir
     from calli.settings import settings_from
 
-    card = default_weights(tool).with_suffix(".json")
+    card = weights_dir() / f"refine-{tool}.json"
     if not card.is_file():
         return SACSettings()
     return settings_from(SACSettings, json.loads(card.read_text()).get("settings", {}))
@@ -317,7 +317,7 @@ def train_policy(
     elif settings.imitate_glyphs:
         from calli.refine.imitate import warm_start
 
-        info["imitation"] = warm_start(algo, tool, train_data, settings, seed)
+        info["imitation"] = warm_start(algo, tool, train_data, settings, seed, actor_fn(algo))
     base_seconds = float(state["train_seconds"])
 
     buffer = VectorReplayBuffer(
