@@ -115,7 +115,13 @@ class SACSettings:
     """Training glyphs on which residual actions are searched to warm-start the actor by
     behaviour cloning before SAC (calli.refine.imitate); 0: none."""
     imitate_steps: int = 3000
-    """Gradient steps of that behaviour cloning."""
+    """Gradient steps of that behaviour cloning (per round)."""
+    imitate_knots: int = 2
+    """Knots of the searched actions per action dimension, evenly spaced along the stroke
+    (2: a ramp from start to end)."""
+    imitate_dagger: int = 0
+    """DAgger rounds after the first fit: the actor writes the glyphs itself and the states it
+    reaches are labelled with the searched actions (calli.refine.imitate)."""
     threads: int = 1
     """torch threads (the machine is shared)."""
     env_kwargs: dict = field(default_factory=dict)
@@ -130,6 +136,18 @@ class SACSettings:
             "scope": self.scope,
             **self.env_kwargs,
         }
+
+
+def shipped_settings(tool: str) -> SACSettings:
+    """The settings the shipped policy of ``tool`` was trained with (its card's), so that
+    ``calli train refine --tool T`` reproduces it; the defaults where no card is shipped."""
+    from calli.resources import weights_dir
+    from calli.settings import settings_from
+
+    card = weights_dir() / f"refine-{tool}.json"
+    if not card.is_file():
+        return SACSettings()
+    return settings_from(SACSettings, json.loads(card.read_text()).get("settings", {}))
 
 
 def prepare_glyphs(glyphs: Sequence[Strokes | Glyph], settings: SACSettings) -> list[Glyph]:
@@ -299,7 +317,7 @@ def train_policy(
     elif settings.imitate_glyphs:
         from calli.refine.imitate import warm_start
 
-        info["imitation"] = warm_start(algo, tool, train_data, settings, seed)
+        info["imitation"] = warm_start(algo, tool, train_data, settings, seed, actor_fn(algo))
     base_seconds = float(state["train_seconds"])
 
     buffer = VectorReplayBuffer(
