@@ -338,7 +338,8 @@ def refine(
             help="Continue SAC on this glyph for N steps, keeping the result only if it is "
             "better. Slow (on a shared 2-core machine 20-60 s a glyph for N = 2000, 3-7 "
             "minutes for 20000) and, measured on held-out glyphs, it gained nothing: N = 2000 "
-            "for every tool, 20000 for the brush and the fude pen.",
+            "for every tool (and for this release's brush and fude policies), 20000 for the "
+            "brush and the fude pen (the release before's policies).",
         ),
     ] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed for --finetune.")] = 0,
