@@ -205,14 +205,19 @@ def decompose_chunk(
 
 def chunk_jobs(jobs: list[Job], workers: int) -> list[list[Job]]:
     """Runs of at most ``CHUNK`` jobs, small enough that every worker gets some and progress
-    moves; a chunk never spans two fonts."""
-    size = max(1, min(CHUNK, -(-len(jobs) // max(workers, 1))))
+    moves, and shrinking towards the end (each at most the jobs left ÷ twice the workers), so
+    that the workers finish together instead of one running the last big chunk alone; a chunk
+    never spans two fonts."""
+    share = 2 * max(workers, 1)
     chunks: list[list[Job]] = []
+    size, left = 0, len(jobs)
     for job in jobs:
         if chunks and len(chunks[-1]) < size and chunks[-1][-1].font == job.font:
             chunks[-1].append(job)
         else:
+            size = max(1, min(CHUNK, -(-left // share)))
             chunks.append([job])
+        left -= 1
     return chunks
 
 

@@ -33,16 +33,18 @@ def _outputs(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.rglob("*.json"))}
 
 
-def test_chunks_are_runs_of_one_font_small_enough_for_every_worker():
+def test_chunks_are_runs_of_one_font_that_shrink_towards_the_end():
     a, b = Path("a.ttf"), Path("b.ttf")
     jobs = [Job(f"a:{i}", Path(f"{i}"), font=a, char="x") for i in range(5)]
     jobs += [Job(f"b:{i}", Path(f"{i}"), font=b, char="x") for i in range(3)]
-    chunks = chunk_jobs(jobs, workers=2)  # 8 jobs on 2 workers: at most 4 a chunk
-    assert [len(c) for c in chunks] == [4, 1, 3]
+    chunks = chunk_jobs(jobs, workers=2)  # each at most the jobs left / 4
+    assert [len(c) for c in chunks] == [2, 2, 1, 1, 1, 1]
     assert all(len({j.font for j in c}) == 1 for c in chunks)
     assert [j for c in chunks for j in c] == jobs
-    many = [Job(f"a:{i}", Path(f"{i}"), font=a, char="x") for i in range(40)]
-    assert [len(c) for c in chunk_jobs(many, workers=1)] == [batch.CHUNK, batch.CHUNK, 8]
+    many = [Job(f"a:{i}", Path(f"{i}"), font=a, char="x") for i in range(200)]
+    sizes = [len(c) for c in chunk_jobs(many, workers=2)]
+    assert sum(sizes) == 200 and max(sizes) == batch.CHUNK and sizes[:9] == [batch.CHUNK] * 9
+    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1  # the workers end together
 
 
 def test_a_pool_batch_writes_what_one_process_writes_and_lists_the_bad_glyph(tmp_path):
