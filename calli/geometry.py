@@ -38,14 +38,19 @@ def segment_array(stroke: Stroke) -> np.ndarray:
     return np.array([[*s.p0, *s.p1, *s.p2, s.w0, s.w1] for s in stroke.segments], dtype=float)
 
 
-def _sample_segments(
-    a: np.ndarray, step: np.ndarray, opens: np.ndarray, which: list | None = None
-) -> np.ndarray:
+def _sample_segments(a: np.ndarray, step: np.ndarray, opens: np.ndarray) -> np.ndarray:
     """Points along segments (N, 8) about ``step`` (N,) apart: (M, 3) of x, y, full width.
 
     A segment that does not open a stroke (``opens`` False) skips its first point, the joint
-    it shares with the one before. ``which``, when given, gets the (M,) segment of each point.
+    it shares with the one before.
     """
+    return _sample_owned(a, step, opens)[0]
+
+
+def _sample_owned(
+    a: np.ndarray, step: np.ndarray, opens: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_sample_segments`, and the (M,) segment each point lies on."""
     p0, p1, p2 = a[:, None, 0:2], a[:, None, 2:4], a[:, None, 4:6]  # (N, 1, 2)
     tt = np.linspace(0.0, 1.0, 17)[None, :, None]  # arc length from 16 chords, as arc_length
     pts = quad_bezier(p0, p1, p2, tt)  # (N, 17, 2)
@@ -56,11 +61,19 @@ def _sample_segments(
     t = (np.arange(len(seg)) - first[seg]) / (n[seg] - 1)  # (M0,) 0..1 within each segment
     keep = opens[seg] | (t > 0)
     seg, t = seg[keep], t[keep][:, None]
-    if which is not None:
-        which.append(seg)
     xy = quad_bezier(a[seg, 0:2], a[seg, 2:4], a[seg, 4:6], t)
     w = a[seg, 6:7] + (a[seg, 7:8] - a[seg, 6:7]) * t
-    return np.column_stack([xy, w])
+    return np.column_stack([xy, w]), seg
+
+
+def _segment_rows(strokes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every segment of a sequence of strokes as one (N, 8) array (:func:`segment_array`'s
+    rows), how many each stroke has, and which of them opens a stroke: (N, 8), (S,), (N,)."""
+    n = np.array([len(st.segments) for st in strokes], dtype=np.int64)
+    a = np.array([[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for st in strokes for g in st.segments], float)
+    opens = np.zeros(len(a), bool)
+    opens[(np.cumsum(n) - n)[n > 0]] = True
+    return a.reshape(-1, 8), n, opens
 
 
 def sample_straight(pts: np.ndarray, width: float, step_px: float = 1.0) -> np.ndarray:
@@ -77,20 +90,12 @@ def sample_straight(pts: np.ndarray, width: float, step_px: float = 1.0) -> np.n
 
 def sample_strokes(strokes: tuple[Stroke, ...] | list[Stroke], step_px: float = 1.0) -> list:
     """:func:`sample_stroke` of each stroke, all in one pass: the same points, bit for bit."""
-    n = [len(st.segments) for st in strokes]
-    if not any(n):
+    a, n, opens = _segment_rows(strokes)
+    if not len(a):
         return [np.zeros((0, 3)) for _ in strokes]
-    a = np.array(
-        [[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for st in strokes for g in st.segments], dtype=float
-    )
-    first = np.cumsum(n) - n
-    opens = np.zeros(len(a), bool)
-    opens[first[np.asarray(n) > 0]] = True
-    which: list[np.ndarray] = []
-    pts = _sample_segments(a, np.full(len(a), float(step_px)), opens, which)
-    owner = np.repeat(np.arange(len(n)), n)[which[0]]
-    cuts = np.searchsorted(owner, np.arange(1, len(n)))
-    return np.split(pts, cuts)
+    pts, seg = _sample_owned(a, np.full(len(a), float(step_px)), opens)
+    owner = np.repeat(np.arange(len(n)), n)[seg]
+    return np.split(pts, np.searchsorted(owner, np.arange(1, len(n))))
 
 
 def sample_stroke(stroke: Stroke, step_px: float = 1.0) -> np.ndarray:
@@ -248,24 +253,16 @@ def stamp_discs(img: np.ndarray, xyw: np.ndarray, scale: float = 1.0, value=1) -
 def _stamps(strokes: Strokes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The discs :func:`strokes_mask` stamps, in cv2's fixed point (``STAMP_SHIFT`` bits):
     centre x, y, radius, and the index in ``strokes.strokes`` of each one's stroke: 4 × (M,)."""
-    drawn = [i for i, st in enumerate(strokes.strokes) if st.segments]
-    if not drawn:
+    a, n, opens = _segment_rows(strokes.strokes)
+    if not len(a):
         return tuple(np.zeros(0, np.int64) for _ in range(4))
     one = 1 << STAMP_SHIFT
     # every stroke's samples at once, each stroke at its own step
-    rows = [[*g.p0, *g.p1, *g.p2, g.w0, g.w1] for i in drawn for g in strokes.strokes[i].segments]
-    a = np.array(rows, dtype=float)
-    n = np.array([len(strokes.strokes[i].segments) for i in drawn])
     first = np.cumsum(n) - n
-    step = np.repeat(
-        [max(1.0, 0.2 * float(np.median(a[f : f + k, 6]))) for f, k in zip(first, n, strict=True)],
-        n,
-    )
-    opens = np.zeros(len(a), bool)
-    opens[first] = True
-    which: list[np.ndarray] = []
-    xyw = _sample_segments(a, step, opens, which)
-    owner = np.repeat(np.asarray(drawn), n)[which[0]]
+    widths = [a[f : f + k, 6] for f, k in zip(first, n, strict=True)]
+    step = np.repeat([max(1.0, 0.2 * float(np.median(w))) if len(w) else 1.0 for w in widths], n)
+    xyw, seg = _sample_owned(a, step, opens)
+    owner = np.repeat(np.arange(len(n)), n)[seg]
     cx = np.round((xyw[:, 0] - 0.5) * one).astype(np.int64)
     cy = np.round((xyw[:, 1] - 0.5) * one).astype(np.int64)
     rr = np.round(np.maximum(xyw[:, 2] / 2.0, 0.5) * one).astype(np.int64)

@@ -119,13 +119,24 @@ def run(grey, meds, pair, split, spec, order: bool):
     return out, len(props), percharacter.evaluate(out, meds, grey.shape)
 
 
+def draw_strokes(ax, pred, width_px: int, cmap, lw: float, fontsize: float, colour: str) -> None:
+    """Each predicted stroke on a matplotlib axis showing an image ``width_px`` wide, numbered
+    at its start in writing order."""
+    from calli.geometry import sample_strokes
+
+    k_px = width_px / pred.canvas.width_px
+    for k, xyw in enumerate(sample_strokes(pred.strokes, 1.0)):
+        xy = xyw[:, :2] * k_px
+        if len(xy):
+            ax.plot(xy[:, 0], xy[:, 1], color=cmap(k % 20), lw=lw)
+            ax.text(*xy[0], str(k + 1), fontsize=fontsize, color=colour)
+
+
 def picture(path, grey, meds, pred, title):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from calli.geometry import sample_stroke
 
     fig, ax = plt.subplots(1, 2, figsize=(6, 3.2))
     for a in ax:
@@ -135,12 +146,7 @@ def picture(path, grey, meds, pred, title):
     for k, m in enumerate(meds):
         ax[0].plot(m[:, 0], m[:, 1], color=cmap(k % 20), lw=2)
         ax[0].text(*m[0], str(k + 1), fontsize=7, color="red")
-    k_px = grey.shape[1] / pred.canvas.width_px
-    for k, st in enumerate(pred.strokes):
-        xy = sample_stroke(st, 1.0)[:, :2] * k_px
-        if len(xy):
-            ax[1].plot(xy[:, 0], xy[:, 1], color=cmap(k % 20), lw=2)
-            ax[1].text(*xy[0], str(k + 1), fontsize=7, color="red")
+    draw_strokes(ax[1], pred, grey.shape[1], cmap, lw=2, fontsize=7, colour="red")
     ax[0].set_title(f"GT {len(meds)}", fontsize=8)
     ax[1].set_title(title, fontsize=8)
     fig.tight_layout()

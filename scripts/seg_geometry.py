@@ -26,8 +26,7 @@ def picture(path, grey, outs, names, title):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from calli.geometry import sample_stroke
+    from seg_errors import draw_strokes  # this folder's script, beside this one
 
     target = grey < 0.5
     fig, ax = plt.subplots(1, len(outs), figsize=(3.2 * len(outs), 3.4))
@@ -39,12 +38,7 @@ def picture(path, grey, outs, names, title):
         rgb[mask & ~target] = (0.2, 0.4, 1.0)
         a.imshow(rgb)
         a.set_axis_off()
-        k_px = grey.shape[1] / pred.canvas.width_px
-        for k, st in enumerate(pred.strokes):
-            xy = sample_stroke(st, 1.0)[:, :2] * k_px
-            if len(xy):
-                a.plot(xy[:, 0], xy[:, 1], color=cmap(k % 20), lw=1)
-                a.text(*xy[0], str(k + 1), fontsize=6, color="k")
+        draw_strokes(a, pred, grey.shape[1], cmap, lw=1, fontsize=6, colour="k")
         a.set_title(f"{name}: {len(pred.strokes)} CD {stats[0]:.2f} IoU {stats[1]:.3f}", fontsize=7)
     fig.suptitle(title, fontsize=8)
     fig.tight_layout()
