@@ -61,6 +61,7 @@ PULL = 0.0025  # weight of the pull toward the starting points
 SNAP_REACH = 1.5  # snap: search the normal this many half-widths (at least 3 px) each way
 SNAP_MAX_PX = 8.0  # snap: never farther than this
 SNAP_SMOOTH = 5  # snap: moving average of the offsets along the stroke, samples
+CHUNK = 16384  # signed_distance: pairs evaluated together (their arrays stay in L2)
 COV_MAX = 1 - 1e-4  # a pair's coverage is capped below 1, so ∏(1 − cov) stays invertible
 
 F32 = np.float32
@@ -200,8 +201,30 @@ def signed_distance(
     cy = (y + 0.5).astype(pts.dtype)
     best = np.full(len(x), -np.inf, pts.dtype)
     piece = np.zeros(len(x), np.intp)
-    for k in range(SAMPLES - 1):  # piece by piece: (M,) arrays stay in cache
-        ax, ay, abx, aby, iv, ra, dr = np.repeat(per_piece[:, :, k], counts, axis=1)  # 7 × (M,)
+    ends = np.cumsum(counts)
+    s0 = m0 = 0
+    while s0 < len(counts):  # whole segments, about CHUNK pairs at a time: they stay in cache
+        s1 = max(int(np.searchsorted(ends, m0 + CHUNK, side="right")), s0 + 1)
+        m1 = int(ends[s1 - 1])
+        part = slice(m0, m1)
+        _nearest_piece(
+            per_piece[:, s0:s1], counts[s0:s1], cx[part], cy[part], best[part], piece[part]
+        )
+        s0, m0 = s1, m1
+    return best, piece
+
+
+def _nearest_piece(
+    per_piece: np.ndarray,
+    counts: np.ndarray,
+    cx: np.ndarray,
+    cy: np.ndarray,
+    best: np.ndarray,
+    piece: np.ndarray,
+) -> None:
+    """:func:`signed_distance` for one run of whole segments, into ``best`` and ``piece``."""
+    for k in range(SAMPLES - 1):
+        ax, ay, abx, aby, iv, ra, dr = np.repeat(per_piece[:, :, k], counts, axis=1)  # 7 × (m,)
         apx = cx - ax
         apy = cy - ay
         u = apx * abx  # in place from here
@@ -217,11 +240,10 @@ def signed_distance(
         dist = np.sqrt(apx, out=apx)
         u *= dr
         u += ra
-        u -= dist  # (M,) radius − distance to piece k
+        u -= dist  # (m,) radius − distance to piece k
         nearer = u > best  # strictly: the first of equal pieces wins, as argmax does
         piece[nearer] = k
         np.maximum(best, u, out=best)
-    return best, piece
 
 
 @dataclass(frozen=True)

@@ -59,9 +59,9 @@ def image_features(mask: np.ndarray) -> dict[str, float]:
     per median, free ends, junctions and pieces of ink (log counts), and the line's length in
     ink heights."""
     import cv2
-    from skimage.morphology import skeletonize
 
     from calli.geometry import ink_distance
+    from calli.pixels import skeletonize
 
     m = np.asarray(mask, bool)
     if not m.any():

@@ -159,7 +159,7 @@ def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
     baseline meant to be fast. All the pieces of all the polylines are fitted together, one
     round of splitting at a time.
     """
-    from scipy.ndimage import map_coordinates
+    from calli.pixels import bilinear
 
     rs = [_prepare(np.asarray(p, dtype=float)) for p in polys]
     out: list[Stroke | None] = [None] * len(rs)
@@ -167,7 +167,7 @@ def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
     if len(rs) == 0 or sizes.sum() == 0:
         return [Stroke(()) for _ in rs]
     pts = np.concatenate([r for r in rs if len(r)]).reshape(-1, 2)
-    widths = 2.0 * map_coordinates(dt, [pts[:, 1], pts[:, 0]], order=1, mode="nearest")
+    widths = 2.0 * bilinear(dt, pts[:, 0], pts[:, 1])
     widths = np.maximum(widths, 1.5)
     start = np.cumsum(sizes) - sizes
     for k in np.flatnonzero(sizes < 2):  # a point (or nothing): the general fitter's answer

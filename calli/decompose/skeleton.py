@@ -5,9 +5,10 @@ Pipeline (all in the square working canvas of :mod:`calli.decompose.preprocess`)
 1. **Clean** the mask: fill pin holes, smooth the edge (a 3×3 median, unless that would erase a
    thin drawing), drop specks, so that the skeleton grows no branches from anti-aliasing noise.
    Round components (dots, :func:`blobs`) become one short stroke along their long axis.
-2. **Skeletonise** (``skimage.morphology.skeletonize``, Zhang) and build a pixel graph with
-   8-connectivity: end pixels (1 neighbour), junction pixels (3+) collapsed into one node per
-   8-connected cluster, edges traced through the 2-neighbour pixels; a ring gets one anchor.
+2. **Skeletonise** (scikit-image's Zhang thinning, :func:`calli.pixels.skeletonize`) and build
+   a pixel graph with 8-connectivity: end pixels (1 neighbour), junction pixels (3+) collapsed
+   into one node per 8-connected cluster, edges traced through the 2-neighbour pixels; a ring
+   gets one anchor.
 3. **Prune spurs**: an edge from an end to a junction shorter than ``SPUR_K`` × the stroke radius
    at the junction (the distance transform there) is a corner or a brush head, not a stroke.
    The shortest go first, and a junction left with two edges stops being one. Then junctions
@@ -146,11 +147,11 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     The skeleton of a round blob is a star of spurs that says nothing; a component whose long
     axis (4·σ of its pixels) is at most ``BLOB_ELONGATION`` × its widest width is a dot.
     """
-    from scipy.ndimage import find_objects, label
+    from calli.pixels import components
 
-    lab, _ = label(m, structure=np.ones((3, 3)))
+    lab, boxes = components(m)
     polys, rest = [], m.copy()
-    for k, box in enumerate(find_objects(lab), start=1):
+    for k, box in enumerate(boxes, start=1):
         rr, cc = np.nonzero(lab[box] == k)  # the component's pixels, row by row, in its box
         rr, cc = rr + box[0].start, cc + box[1].start
         r_max = float(dt[rr, cc].max())
@@ -170,7 +171,7 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
 def skeleton_graph_of(mask: np.ndarray):
     """Steps 1–3 of the module: the cleaned mask, its distance transform, the dots' strokes, the
     skeleton and its pruned pixel graph; None when nothing is left of the ink."""
-    from skimage.morphology import skeletonize
+    from calli.pixels import skeletonize
 
     m = clean_mask(mask)
     if not m.any():

@@ -87,14 +87,14 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
     The tracing walks pixel by pixel in plain Python, so it works on flat indices into Python
     lists (the padded image's row-major order), not on numpy scalars.
     """
-    from scipy.ndimage import convolve, label
+    from calli.pixels import components, neighbour_count
 
     sk = np.pad(np.asarray(skel, bool), 1)
     w = sk.shape[1]
-    nb = convolve(sk.astype(np.uint8), np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]]), mode="constant")
-    nb = nb * sk
+    nb = neighbour_count(sk) * sk
     g = _Graph()
-    lab, n_j = label(sk & (nb >= 3), structure=np.ones((3, 3)))
+    lab, boxes = components(sk & (nb >= 3))
+    n_j = len(boxes)
     node: dict[int, int] = {}  # flat pixel → its node (skeleton pixels only)
     members: list[list[int]] = [[] for _ in range(n_j)]
     for f, k in zip(

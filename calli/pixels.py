@@ -1,0 +1,117 @@
+"""Raster primitives of the decompose path that need neither ``scipy.ndimage`` nor the
+``skimage.morphology`` package.
+
+Importing ``skimage.morphology`` pulls in ``scipy.ndimage`` and ``scipy.spatial``: about 0.6 s
+before the first glyph, a third of a one-glyph ``calli decompose`` and the largest part of a
+batch's start-up. The decompose path used four things from them; each is here, computing the
+same values (tests compare them with scipy's and scikit-image's on random and benchmark
+images):
+
+- :func:`skeletonize`: scikit-image's 2-D Zhang–Suen thinning, its Cython function loaded on
+  its own (the public ``skimage.morphology.skeletonize`` where that is not possible);
+- :func:`components`: ``scipy.ndimage.label`` with 8-connectivity, labels numbered by their
+  first pixel in row-major order as scipy numbers them, plus ``find_objects``' boxes, from
+  OpenCV's connected components;
+- :func:`neighbour_count`: each pixel's count of 8-neighbours set;
+- :func:`bilinear`: ``scipy.ndimage.map_coordinates(..., order=1, mode="nearest")``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+_THINNING = "skimage.morphology._skeletonize_various_cy"
+
+
+@functools.cache
+def _thinning():
+    """scikit-image's Zhang–Suen thinning (its ``_fast_skeletonize``), loaded without the
+    ``skimage.morphology`` package; None where that module cannot be found or loaded."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    module = sys.modules.get(_THINNING)
+    if module is None:
+        try:
+            import skimage
+
+            folder = Path(skimage.__file__).parent / "morphology"
+            (path,) = folder.glob("_skeletonize_various_cy.*")
+            spec = importlib.util.spec_from_file_location(_THINNING, path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        except Exception:  # another layout or build of scikit-image: use its public function
+            return None
+    return getattr(module, "_fast_skeletonize", None)
+
+
+def skeletonize(mask: np.ndarray) -> np.ndarray:
+    """``skimage.morphology.skeletonize`` of a 2-D mask (bool, the same pixels)."""
+    thin = _thinning()
+    if thin is None:
+        from skimage.morphology import skeletonize as public
+
+        return public(mask)
+    return thin(np.asarray(mask).astype(bool, order="C", copy=False))
+
+
+def components(mask: np.ndarray) -> tuple[np.ndarray, list[tuple[slice, slice]]]:
+    """8-connected components of a 2-D mask: the label image (int32, 0 off the mask, 1… in
+    the order of each component's first pixel in row-major order) and each label's box
+    (rows, columns), as ``scipy.ndimage.label(mask, np.ones((3, 3)))`` and ``find_objects``
+    give them."""
+    import cv2
+
+    src = np.ascontiguousarray(mask, dtype=np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return np.zeros(src.shape, np.int32), []
+    flat = lab.ravel()
+    on = np.flatnonzero(flat)
+    found, at = np.unique(flat[on], return_index=True)  # each label's first pixel: on[at]
+    order = found[np.argsort(on[at], kind="stable")]  # OpenCV's labels, in scipy's order
+    renumber = np.zeros(n, np.int32)
+    renumber[order] = np.arange(1, len(order) + 1, dtype=np.int32)
+    x, y, w, h = (stats[order, k] for k in range(4))
+    boxes = [
+        (slice(int(y0), int(y0 + hh)), slice(int(x0), int(x0 + ww)))
+        for x0, y0, ww, hh in zip(x, y, w, h, strict=True)
+    ]
+    return renumber[lab], boxes
+
+
+def neighbour_count(mask: np.ndarray) -> np.ndarray:
+    """For every pixel, how many of its 8 neighbours are set (uint8; off the image counts 0)."""
+    m = np.pad(np.asarray(mask, bool), 1).astype(np.uint8)
+    h, w = m.shape[0] - 2, m.shape[1] - 2
+    out = np.zeros((h, w), np.uint8)
+    for dr in (0, 1, 2):
+        for dc in (0, 1, 2):
+            if dr != 1 or dc != 1:
+                out += m[dr : dr + h, dc : dc + w]
+    return out
+
+
+def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``img`` at the points (x, y) in pixel indices, interpolated linearly, with points beyond
+    the edges taking the edge's values: what ``map_coordinates(img, [y, x], order=1,
+    mode="nearest")`` gives (in float64, summed in the same order, to the last bit; then in
+    ``img``'s dtype)."""
+    out_dtype = img.dtype
+    img = np.asarray(img, np.float64)
+    h, w = img.shape
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    x0, y0 = np.floor(x), np.floor(y)
+    tx, ty = x - x0, y - y0
+    x0, y0 = x0.astype(np.intp), y0.astype(np.intp)
+    xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
+    ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
+    v = img[ya, xa] * (1 - ty) * (1 - tx)
+    v = v + img[ya, xb] * (1 - ty) * tx
+    v = v + img[yb, xa] * ty * (1 - tx)
+    v = v + img[yb, xb] * ty * tx
+    return v if out_dtype == np.float64 else v.astype(out_dtype)
