@@ -122,7 +122,12 @@ def _context(
     ends = np.array([[p[0], p[-1]] for p in q])  # (n, 2, 2)
     pts = np.vstack(q)
     first = np.cumsum([0] + [len(p) for p in q[:-1]])
-    d2 = ((ends.reshape(-1, 1, 2) - pts[None]) ** 2).sum(-1)  # (2n, all points)
+    e = ends.reshape(-1, 2)  # (2n, 2)
+    d2 = e[:, :1] - pts[None, :, 0]  # (2n, all points): squared distances, made in place
+    dy = e[:, 1:] - pts[None, :, 1]
+    d2 *= d2
+    dy *= dy
+    d2 += dy
     near = np.sqrt(np.minimum.reduceat(d2, first, axis=1)).reshape(n, 2, n).transpose(0, 2, 1)
     # near[i, j]: distance from i's start / end to stroke j
     gap = np.minimum(near[..., 0], near[..., 1])
