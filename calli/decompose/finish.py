@@ -40,6 +40,7 @@ from calli.geometry import (
     ink_distance,
     join_false_breaks,
     sample_stroke,
+    sample_strokes,
     stroke_masks,
     strokes_mask,
 )
@@ -193,9 +194,8 @@ def _reversed(stroke: Stroke) -> Stroke:
 def _continue(strokes: list[Stroke], piece: Stroke) -> bool:
     """Extend the stroke of ``strokes`` that ``piece`` continues (an end within a width of
     one of its ends, heading on the same way), in place; False when none does."""
-    b = sample_stroke(piece, 1.0)
-    for k, s in enumerate(strokes):
-        a = sample_stroke(s, 1.0)
+    b, *samples = sample_strokes([piece, *strokes], 1.0)  # each sample_stroke's, in one pass
+    for k, (s, a) in enumerate(zip(strokes, samples, strict=True)):
         if len(a) < 2 or len(b) < 2:
             continue
         reach = max(4.0, float(max(a[:, 2].max(), b[:, 2].max())))
