@@ -23,6 +23,7 @@ import functools
 import numpy as np
 
 _THINNING = "skimage.morphology._skeletonize_various_cy"
+_FAILED: list[bool] = []  # set when the private function refused a call: use the public one
 
 
 @functools.cache
@@ -33,6 +34,8 @@ def _thinning():
     import sys
     from pathlib import Path
 
+    if _FAILED:
+        return None
     module = sys.modules.get(_THINNING)
     if module is None:
         try:
@@ -51,11 +54,15 @@ def _thinning():
 def skeletonize(mask: np.ndarray) -> np.ndarray:
     """``skimage.morphology.skeletonize`` of a 2-D mask (bool, the same pixels)."""
     thin = _thinning()
-    if thin is None:
-        from skimage.morphology import skeletonize as public
+    if thin is not None:
+        try:
+            return np.asarray(thin(np.asarray(mask).astype(bool, order="C", copy=False)), bool)
+        except (TypeError, ValueError):  # a scikit-image whose private function changed
+            _thinning.cache_clear()
+            _FAILED.append(True)
+    from skimage.morphology import skeletonize as public
 
-        return public(mask)
-    return thin(np.asarray(mask).astype(bool, order="C", copy=False))
+    return public(mask)
 
 
 def components(mask: np.ndarray) -> tuple[np.ndarray, list[tuple[slice, slice]]]:
