@@ -131,9 +131,9 @@ def _orientation(skel: np.ndarray, win: int = 9) -> np.ndarray:
 
 def glyph_axis(mask: np.ndarray) -> Axis:
     from scipy.spatial import cKDTree
-    from skimage.morphology import skeletonize
 
     from calli.decompose.skeleton_graph import clean_mask
+    from calli.pixels import skeletonize
 
     m = clean_mask(mask)
     if not m.any():
