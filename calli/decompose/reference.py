@@ -114,14 +114,16 @@ class Axis:
     bins: np.ndarray  # (4,) bin centre angles, rad in [0, π)
 
 
-def _orientation(skel: np.ndarray, win: int = 9) -> np.ndarray:
-    """Each pixel's local line direction (rad in [0, π)) from the skeleton's second moments."""
+def _orientation(skel: np.ndarray, rr: np.ndarray, cc: np.ndarray, win: int = 9) -> np.ndarray:
+    """The local line direction (rad in [0, π)) at the skeleton pixels (rr, cc), from the
+    skeleton's second moments over a ``win``-pixel window."""
     from scipy.ndimage import uniform_filter
 
     h, w = skel.shape
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    yy = np.arange(h, dtype=np.float32)[:, None]
+    xx = np.arange(w, dtype=np.float32)[None, :]
     s = skel.astype(np.float32)
-    m = lambda a: uniform_filter(a, win, mode="constant")  # noqa: E731
+    m = lambda a: uniform_filter(a, win, mode="constant")[rr, cc]  # noqa: E731
     m0 = np.maximum(m(s), 1e-6)
     mx, my = m(s * xx) / m0, m(s * yy) / m0
     cxx, cyy = m(s * xx * xx) / m0 - mx**2, m(s * yy * yy) / m0 - my**2
@@ -144,7 +146,7 @@ def glyph_axis(mask: np.ndarray) -> Axis:
         skel = m.copy()
     rr, cc = np.nonzero(skel)
     pts = np.column_stack([cc, rr]).astype(float) + 0.5
-    theta = _orientation(skel)[rr, cc]
+    theta = _orientation(skel, rr, cc)
     bins = np.arange(4) * np.pi / 4
     tol = np.radians(DIR_TOL_DEG)
     trees = []
