@@ -27,10 +27,13 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=150)
     ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread)
+    chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)
     imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}

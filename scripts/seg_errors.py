@@ -159,11 +159,14 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
     ap.add_argument("--weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("--fit", action="store_true", help="fit the geometry (slower; count same)")
     ap.add_argument("--pictures", default=None)
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread)
+    chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)

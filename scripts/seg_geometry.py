@@ -51,12 +51,15 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("--worst", type=int, default=12)
     ap.add_argument("--pictures", default=None)
     ap.add_argument("specs", nargs="*", default=["learned+fit", "skeleton+fit"])
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread)
+    chars = validation_chars(a.start, a.n, a.spread, a.complex)
     font = ensure_font(a.font)
     shape = (kb.SIZE_PX, kb.SIZE_PX)
     runs = [make(s) for s in a.specs]

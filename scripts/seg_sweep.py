@@ -33,6 +33,9 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=4200)
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
     ap.add_argument("--weights", default=None)
     ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
     ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
@@ -41,7 +44,7 @@ def main() -> None:
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
     ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread)
+    chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)

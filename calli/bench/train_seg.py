@@ -20,19 +20,48 @@ import numpy as np
 
 #: train_5000 characters from here on are the validation slice: never trained on.
 VALIDATION_START = 4000
-WEIGHTS = "seg-v2"
+WEIGHTS = "seg-v3"
+#: Characters with at least this many GT strokes are complex (kaiti200's merges come from them).
+COMPLEX_MIN = 16
+#: Every this-th complex character of 0–3999 is held out of training too (seg-v3 on).
+COMPLEX_EVERY = 4
 
 
-def validation_chars(start: int = VALIDATION_START, n: int = 100, spread: bool = False) -> list:
+def _stroke_counts(chars: list) -> dict:
+    from calli.bench import build as kb
+    from calli.sources import hanzi_writer_dir
+
+    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
+    return {ch: len(hw[ch]["medians"]) for ch in chars}
+
+
+def complex_split(chars: list) -> tuple[list, list]:
+    """(held out of training, validation-slice) complex characters of ``chars`` (train_5000 in
+    its order): every ``COMPLEX_EVERY``-th character of ≥ ``COMPLEX_MIN`` strokes among the
+    first ``VALIDATION_START`` (the first such held out), and all such characters after."""
+    n = _stroke_counts(chars)
+    train = [ch for ch in chars[:VALIDATION_START] if n[ch] >= COMPLEX_MIN]
+    return train[::COMPLEX_EVERY], [ch for ch in chars[VALIDATION_START:] if n[ch] >= COMPLEX_MIN]
+
+
+def validation_chars(
+    start: int = VALIDATION_START, n: int = 100, spread: bool = False, complex: str = ""
+) -> list:
     """Characters of the validation slice: train_5000 [start, start + n), or with ``spread`` n
     of all 4000–4999 chosen as the benchmark chooses its own (evenly over stroke counts 1–24
     and 25+, :func:`calli.bench.build.select_benchmark`), so that complex glyphs weigh as much
-    as in kaiti200 (the plain slice holds mostly 7–13 strokes)."""
+    as in kaiti200 (the plain slice holds mostly 7–13 strokes). ``complex``: the complex set
+    (:func:`complex_split`) instead, ``"val"`` its part in 4000–4999 (which no model ever
+    trained on), ``"train"`` its part held out of 0–3999 (seg-v2 trained on it, seg-v3 did
+    not), ``"all"`` both."""
     from calli.bench import build as kb
     from calli.resources import data_dir
     from calli.sources import hanzi_writer_dir
 
     chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
+    if complex:
+        held, val = complex_split(chars)
+        return {"val": val, "train": held, "all": held + val}[complex]
     if not spread:
         return chars[start : start + n]
     pool = chars[VALIDATION_START:]
@@ -52,6 +81,11 @@ class SegConfig:
     batch: int = 256
     lr: float = 2e-3
     weight_decay: float = 1e-4
+    #: Renders of each complex training character (≥ COMPLEX_MIN strokes), each augmented
+    #: anew; 1 is seg-v2's recipe.
+    complex_renders: int = 3
+    #: Hold every COMPLEX_EVERY-th complex character of the training range out (seg-v2: no).
+    hold_out_complex: bool = True
 
 
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
@@ -67,14 +101,19 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     chars = (data_dir() / "manifests" / f"{cfg.manifest}.txt").read_text("utf-8").split()
     if cfg.glyphs > VALIDATION_START:
         raise UsageError(f"at most {VALIDATION_START} training characters (the rest validate)")
-    chars = chars[: cfg.glyphs]
+    held = set(complex_split(chars)[0]) if cfg.hold_out_complex else set()
+    chars = [ch for ch in chars[: cfg.glyphs] if ch not in held]
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     rng = np.random.default_rng(cfg.seed)
     fonts = {k: ensure_font(k) for k in ("kaiti", "ukai")}
     rows: dict[str, list] = {"junction": [], "corner": [], "spur": []}
     n_glyphs, t0 = 0, time.time()
     for k, ch in enumerate(chars):
-        for key in ["kaiti"] + (["ukai"] if rng.random() < cfg.ukai_share else []):
+        renders = cfg.complex_renders if len(hw[ch]["medians"]) >= COMPLEX_MIN else 1
+        keys = []
+        for _ in range(renders):
+            keys += ["kaiti"] + (["ukai"] if rng.random() < cfg.ukai_share else [])
+        for key in keys:
             img = kb.render_char(fonts[key], ch, kb.SIZE_PX, index=FONTS[key].index)
             if key == "ukai" and kb.outline_iou(img, hw[ch]["strokes"]) < 0.97:
                 continue
@@ -89,7 +128,7 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
             n_glyphs += 1
         if (k + 1) % 250 == 0:
             log(f"{k + 1}/{len(chars)} characters, {n_glyphs} glyphs, {time.time() - t0:.0f} s")
-    out = {"stats": np.array([n_glyphs, time.time() - t0])}
+    out = {"stats": np.array([n_glyphs, time.time() - t0, len(chars)])}
     for kind, rr in rows.items():
         out[f"{kind}.x"] = np.array([r[0] for r in rr], np.float32)
         out[f"{kind}.y"] = np.array([r[1] for r in rr], np.float32)
@@ -134,7 +173,7 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     save_file(arrays, str(weights))
     card = {
         "format": "calli.seg-model",
-        "version": 2,
+        "version": 3,
         "config": asdict(cfg),
         "model": {
             "kind": "three MLPs over spur, junction-pair and corner features",
@@ -142,7 +181,16 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
         },
         "data": {
             "manifest": cfg.manifest,
-            "characters": f"the first {cfg.glyphs} (validation: {VALIDATION_START}-4999)",
+            "characters": f"the first {cfg.glyphs} (validation: {VALIDATION_START}-4999)"
+            + (
+                f", less every {COMPLEX_EVERY}th of >= {COMPLEX_MIN} strokes (held out: the"
+                " complex validation set with those of 4000-4999)"
+                if cfg.hold_out_complex
+                else ""
+            ),
+            "characters_trained": int(data["stats"][2]) if len(data["stats"]) > 2 else cfg.glyphs,
+            "complex_renders": f"{cfg.complex_renders} augmented renders of each character of"
+            f" >= {COMPLEX_MIN} strokes, 1 of the others",
             "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces",
             "fonts": ["AR PL KaitiM GB", "AR PL UKai CN (where outline IoU >= 0.97)"],
             "augmentation": "as calli.bench.train_order._augment",
