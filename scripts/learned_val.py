@@ -8,7 +8,8 @@ shape metrics of ``calli bench`` (CD, IoU, τ) and the error census per spec. Th
 segmentation's decoding thresholds are chosen on 4200–4399 (``scripts/seg_sweep.py``), never
 on a benchmark set.
 
-    python scripts/learned_val.py [--start 4000] [--n 150] [--font kaiti|ukai] SPEC...
+    python scripts/learned_val.py [--start 4000] [--n 150] [--font kaiti|ukai] \
+        [--spread | --complex val|train|all] [--seg-weights W] SPEC...
 """
 
 import argparse
@@ -31,8 +32,14 @@ def main() -> None:
         "--complex", choices=("val", "train", "all"), default="", help="the complex set"
     )
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
+    ap.add_argument("--seg-weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
+    if a.seg_weights:  # every learned segmentation below loads these instead
+        from calli.decompose import learned_seg
+
+        w = learned_seg.load(a.seg_weights)
+        learned_seg.load = lambda path=None: w
     chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)
