@@ -171,11 +171,7 @@ def main() -> None:
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)
     w = learned_seg.load(a.weights)
-    detours: dict = {}  # the dropped spurs, from the pair hook to the split hook
-    model = (
-        learned_seg.learned_pair(w, detours=detours),
-        learned_seg.learned_split(w, detours=detours),
-    )
+    model = learned_seg.hooks(w)
     causes: Counter = Counter()
     oracle_census: Counter = Counter()
     totals = Counter()
