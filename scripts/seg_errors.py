@@ -171,7 +171,11 @@ def main() -> None:
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)
     w = learned_seg.load(a.weights)
-    model = learned_seg.hooks(w)
+    detours: dict = {}  # the dropped spurs, from the pair hook to the split hook
+    model = (
+        learned_seg.learned_pair(w, detours=detours),
+        learned_seg.learned_split(w, detours=detours),
+    )
     causes: Counter = Counter()
     oracle_census: Counter = Counter()
     totals = Counter()

@@ -121,8 +121,9 @@ def test_a_dropped_spur_is_drawn_by_the_turning_stroke(char):
     m = prepare(kb.render_char(font, char, kb.SIZE_PX) / 255.0).mask
     w = learned_seg.load()
     # without the detours: the same decisions, the dropped spurs' ink lost
-    pair, split = learned_seg.hooks(w, detours=False)
-    lost = decompose_skeleton(m, pair=pair, split=split)
+    lost = decompose_skeleton(
+        m, pair=learned_seg.learned_pair(w), split=learned_seg.learned_split(w)
+    )
     drawn = learned_seg.decompose(m)
     canvas = Canvas(m.shape[1], m.shape[0])
     assert len(drawn) == len(lost)
@@ -144,33 +145,3 @@ def test_prune_with_join_keeps_a_dropped_stubs_ink():
     assert joined.segments[0] == bar.segments[0] and joined.segments[-1].p2 == (116, 64)
     across = line(56, 60, 56, 68)  # a stub across the bar continues nothing: simply dropped
     assert prune([bar, across], mask, 200, join=True) == [bar]
-
-
-def test_cycle_edges_are_the_edges_that_are_no_bridge():
-    from calli.decompose.skeleton_graph import _Edge, _Graph
-
-    g = _Graph()
-    for _ in range(5):
-        g.centre.append(np.zeros(2))
-        g.junction.append(False)
-    seg = np.zeros((2, 2))
-    for u, v in [(0, 1), (1, 2), (2, 0), (2, 3), (3, 4), (4, 4)]:  # a triangle, a tail, a loop
-        g.edges.append(_Edge(u, v, seg))
-    assert learned_seg.cycle_edges(g) == {0, 1, 2, 5}
-    g.edges.append(_Edge(3, 4, seg))  # a second edge 3-4 closes a cycle with the first
-    assert learned_seg.cycle_edges(g) == {0, 1, 2, 4, 5, 6}
-    g.edges[2].alive = False  # dead edges count for nothing
-    assert learned_seg.cycle_edges(g) == {4, 5, 6}
-
-
-def test_a_box_corner_is_on_a_cycle_and_a_cross_is_not():
-    m = np.zeros((256, 256), bool)
-    m[40:52, 40:200] = m[188:200, 40:200] = True  # 口: top and bottom
-    m[40:200, 40:52] = m[40:200, 188:200] = True  # its sides
-    m[120:132, 210:250] = True  # a 横 apart
-    from calli.decompose.skeleton import skeleton_graph_of
-
-    g = skeleton_graph_of(m)[-1]
-    on = learned_seg.cycle_lookup(g, learned_seg.cycle_edges(g))
-    assert on(np.array([46.0, 194.0])) == 1.0  # bottom-left corner
-    assert on(np.array([230.0, 126.0])) == 0.0

@@ -24,8 +24,8 @@ from calli.errors import InputError
 
 WEIGHTS_NAME = "seg-v2"
 WORK = 256.0
-N_JUNCTION = 18
-N_CORNER = 17
+N_JUNCTION = 17
+N_CORNER = 16
 N_SPUR = 17
 #: Junction branches to a free end shorter than this many radii are spur candidates.
 SPUR_MAX_K = 6.0
@@ -75,9 +75,8 @@ def away_points(g, he):
     return _away(g, he)
 
 
-def junction_features(g, dt, node, hes, dirs, r, rule, i, j, cyc=frozenset()) -> np.ndarray:
-    """Features of continuing branch i into branch j at a junction (order-free); ``cyc``: the
-    edges on a cycle of the graph (:func:`cycle_edges`)."""
+def junction_features(g, dt, node, hes, dirs, r, rule, i, j) -> np.ndarray:
+    """Features of continuing branch i into branch j at a junction (order-free)."""
     from calli.decompose.polyline import path_length
 
     deg = g.degrees()
@@ -121,15 +120,12 @@ def junction_features(g, dt, node, hes, dirs, r, rule, i, j, cyc=frozenset()) ->
             g.centre[node][0] / WORK,
             g.centre[node][1] / WORK,
             float(hes[i][0] == hes[j][0]),  # both ends of one edge (a loop)
-            float(hes[i][0] in cyc) + float(hes[j][0] in cyc),  # seg-v3 on
         ]
     )
 
 
-def corner_features(pts, vs, k, arc, rule_cuts, r_med, on_cycle: float = 0.0) -> np.ndarray:
-    """Features of cutting the chain ``pts`` at its Douglas–Peucker vertex ``vs[k]``;
-    ``on_cycle``: 1 where the vertex lies on a cycle of the skeleton graph (a box's corner,
-    :func:`cycle_lookup`)."""
+def corner_features(pts, vs, k, arc, rule_cuts, r_med) -> np.ndarray:
+    """Features of cutting the chain ``pts`` at its Douglas–Peucker vertex ``vs[k]``."""
     from calli.decompose.polyline import direction_class
 
     a, b = pts[vs[k]] - pts[vs[k - 1]], pts[vs[k + 1]] - pts[vs[k]]
@@ -154,7 +150,6 @@ def corner_features(pts, vs, k, arc, rule_cuts, r_med, on_cycle: float = 0.0) ->
             float(cb in classes),
             pts[vs[k]][0] / WORK,
             pts[vs[k]][1] / WORK,
-            on_cycle,  # seg-v3 on
         ]
     )
 
@@ -168,58 +163,6 @@ def _rule_cut_indices(pts, eps, min_piece) -> set[int]:
         at += len(p) - 1
         out.add(at)
     return out
-
-
-def cycle_edges(g) -> frozenset[int]:
-    """The alive edges of ``g`` that lie on a cycle (are no bridge): a box's sides (口, 日, 田),
-    where a corner that the stroke grammar lets pass (↓ then →) is a cut."""
-    alive = [i for i, e in enumerate(g.edges) if e.alive]
-    adj: dict[int, list[tuple[int, int]]] = {}
-    for i in alive:
-        e = g.edges[i]
-        adj.setdefault(e.u, []).append((e.v, i))
-        adj.setdefault(e.v, []).append((e.u, i))
-    disc: dict[int, int] = {}
-    low: dict[int, int] = {}
-    bridges: set[int] = set()
-    for root in adj:
-        if root in disc:
-            continue
-        disc[root] = low[root] = len(disc)
-        stack = [(root, -1, iter(adj[root]))]
-        while stack:  # Tarjan's bridges, iteratively; an edge id is skipped only once back
-            node, via, it = stack[-1]
-            for nxt, eid in it:
-                if eid == via:
-                    continue
-                if nxt in disc:
-                    low[node] = min(low[node], disc[nxt])
-                else:
-                    disc[nxt] = low[nxt] = len(disc)
-                    stack.append((nxt, eid, iter(adj[nxt])))
-                    break
-            else:
-                stack.pop()
-                if stack:
-                    parent = stack[-1][0]
-                    low[parent] = min(low[parent], low[node])
-                    if low[node] > disc[parent]:
-                        bridges.add(via)
-    return frozenset(i for i in alive if i not in bridges)
-
-
-def cycle_lookup(g, cyc: frozenset[int]):
-    """A function: point → 1.0 where the nearest skeleton point of ``g`` lies on one of the
-    edges ``cyc`` (:func:`cycle_edges`), else 0.0."""
-    from scipy.spatial import cKDTree
-
-    alive = [(i, e) for i, e in enumerate(g.edges) if e.alive and len(e.pts)]
-    if not cyc or not alive:
-        return lambda p: 0.0
-    pts = np.vstack([e.pts for _, e in alive])
-    flag = np.concatenate([np.full(len(e.pts), float(i in cyc)) for i, e in alive])
-    tree = cKDTree(pts)
-    return lambda p: float(flag[tree.query(p)[1]])
 
 
 def corner_candidates(pts, eps, min_piece):
@@ -366,29 +309,18 @@ def _ahead(p: np.ndarray, i: int, spur: np.ndarray) -> float:
     return float(v @ d) / (np.hypot(*v) * np.hypot(*d) + 1e-9)
 
 
-def hooks(w, sure: float = SURE, spur_p: float = SPUR_P, corner_sure=None, detours=True):
-    """(pair, split) for :func:`decompose_skeleton` sharing what the pair hook learns of the
-    graph: the dropped spurs (spliced in by the split hook unless ``detours`` is false) and
-    which skeleton points lie on a cycle (a corner feature)."""
-    ctx: dict = {"splice": detours}
-    pair = learned_pair(w, sure, spur_p, ctx)
-    return pair, learned_split(w, sure if corner_sure is None else corner_sure, ctx)
-
-
-def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, ctx: dict | None = None):
+def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | None = None):
     """A ``pair(g, dt)`` for :func:`decompose_skeleton`: drop the spurs, then at each junction
     the most likely pairing under the model, the rules' pairs favoured by ``sure`` (log-odds).
-    ``ctx``, when given, receives for the split hook the dropped spurs (``"detours"``) and a
-    lookup of the points on a cycle (``"on_cycle"``)."""
+    ``detours``, when given, receives the dropped spurs that the split hook splices in."""
 
     from calli.decompose.polyline import path_length
 
     def pair(g, dt) -> dict:
         dropped = drop_spurs(g, dt, w, spur_p)
-        cyc = cycle_edges(g)
-        if ctx is not None:
-            ctx["detours"] = dropped if ctx.get("splice", True) else {}
-            ctx["on_cycle"] = cycle_lookup(g, cyc)
+        if detours is not None:
+            detours.clear()
+            detours.update(dropped)
         link: dict = {}
         for _n, hes in enumerate(g.half_edges()):
             if len(hes) == 2:
@@ -397,7 +329,7 @@ def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, ctx: dict | None
         for node, hes, dirs, r, rule in js:
             cand = [(i, j) for i in range(len(hes)) for j in range(i + 1, len(hes))]
             x = np.array(
-                [junction_features(g, dt, node, hes, dirs, r, rule, i, j, cyc) for i, j in cand]
+                [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
             )
             p = mlp(x, w, "junction.")
             # The rules' pairs are favoured by ``sure``, the others held back by as much: a
@@ -452,16 +384,13 @@ def best_matching(n: int, gain: dict[tuple[int, int], float]) -> list[tuple[int,
     return best(tuple(range(n)))[1]
 
 
-def learned_split(w, sure: float = SURE, ctx: dict | None = None):
+def learned_split(w, sure: float = SURE, detours: dict | None = None):
     """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where the model
-    says (the rules' cuts favoured by ``sure``), then :func:`splice` in the dropped spurs
-    (``ctx``: what the pair hook left, :func:`learned_pair`)."""
+    says (the rules' cuts favoured by ``sure``), then :func:`splice` in the ``detours``."""
     import itertools
 
-    ctx = {} if ctx is None else ctx
-
     def split(pts, eps, min_piece):
-        return splice(cut(pts, eps, min_piece), ctx.get("detours") or {})
+        return splice(cut(pts, eps, min_piece), detours or {})
 
     def cut(pts, eps, min_piece):
         if len(pts) < 3:
@@ -469,12 +398,8 @@ def learned_split(w, sure: float = SURE, ctx: dict | None = None):
         vs, arc, rule_cuts, r_med = corner_candidates(pts, eps, min_piece)
         if len(vs) < 3:
             return [pts]
-        on_cycle = ctx.get("on_cycle") or (lambda p: 0.0)
         x = np.array(
-            [
-                corner_features(pts, vs, k, arc, rule_cuts, r_med, on_cycle(pts[vs[k]]))
-                for k in range(1, len(vs) - 1)
-            ]
+            [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
         )
         p = mlp(x, w, "corner.")
         rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
@@ -497,5 +422,8 @@ def decompose(
     default the same)."""
     from calli.decompose.skeleton import decompose_skeleton
 
-    pair, split = hooks(load(path), sure, spur_p, corner_sure)
+    w = load(path)
+    detours: dict = {}
+    pair = learned_pair(w, sure, spur_p, detours)
+    split = learned_split(w, sure if corner_sure is None else corner_sure, detours)
     return decompose_skeleton(mask, pair=pair, split=split)

@@ -18,8 +18,6 @@ from calli.decompose.learned_seg import (
     branch_points,
     corner_candidates,
     corner_features,
-    cycle_edges,
-    cycle_lookup,
     junction_features,
     junctions,
     spur_candidates,
@@ -70,7 +68,6 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
 
     dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
     rows = {"junction": [], "corner": [], "spur": []}
-    graph: dict = {}  # from the pair hook to the split hook: the cycle lookup
 
     def pair(g, dt):
         # Spurs first, and those the GT calls overshoots go, as decoding drops them.
@@ -90,8 +87,6 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                     e.alive = False
                     deg[e.u] -= 1
                     deg[e.v] -= 1
-        cyc = cycle_edges(g)
-        graph["on_cycle"] = cycle_lookup(g, cyc)
         for node, hes, dirs, r, rule in junctions(g, dt):
             tol = LABEL_TOL * max(r, r_scale)
             ids = [which_stroke(branch_points(g, he, r), dense, tol) for he in hes]
@@ -99,7 +94,7 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                 for j in range(i + 1, len(hes)):
                     if ids[i] < 0 or ids[j] < 0:
                         continue
-                    x = junction_features(g, dt, node, hes, dirs, r, rule, i, j, cyc)
+                    x = junction_features(g, dt, node, hes, dirs, r, rule, i, j)
                     rows["junction"].append((x, float(ids[i] == ids[j])))
         return pair_branches(g, dt)
 
@@ -115,8 +110,7 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                 a, b = which_stroke(before, dense, tol), which_stroke(after, dense, tol)
                 if a < 0 or b < 0:
                     continue
-                on = graph.get("on_cycle", lambda p: 0.0)(pts[mid])
-                x = corner_features(pts, vs, k, arc, rule_cuts, r_med, on)
+                x = corner_features(pts, vs, k, arc, rule_cuts, r_med)
                 rows["corner"].append((x, float(a != b)))
         return split_by_grammar(pts, eps, min_piece)
 
