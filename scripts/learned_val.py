@@ -9,7 +9,7 @@ segmentation's decoding thresholds are chosen on 4200–4399 (``scripts/seg_swee
 on a benchmark set.
 
     python scripts/learned_val.py [--start 4000] [--n 150] [--font kaiti|ukai] \
-        [--spread | --complex val|train|all] [--seg-weights W] SPEC...
+        [--spread | --complex val|train|all] [--seg-weights W] [--corner-sure S] SPEC...
 """
 
 import argparse
@@ -33,13 +33,19 @@ def main() -> None:
     )
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("--seg-weights", default=None, help="segmentation weights (default: shipped)")
+    ap.add_argument("--corner-sure", type=float, default=None, help="seg-v2: 1")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
-    if a.seg_weights:  # every learned segmentation below loads these instead
-        from calli.decompose import learned_seg
+    from calli.decompose import learned_seg
 
+    if a.seg_weights:  # every learned segmentation below loads these instead
         w = learned_seg.load(a.seg_weights)
         learned_seg.load = lambda path=None: w
+    if a.corner_sure is not None:  # and decodes its corners with this threshold
+        decompose = learned_seg.decompose
+        learned_seg.decompose = lambda mask, path=None: decompose(
+            mask, path, corner_sure=a.corner_sure
+        )
     chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)

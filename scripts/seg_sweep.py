@@ -38,7 +38,7 @@ def main() -> None:
     )
     ap.add_argument("--weights", default=None)
     ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
-    ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
+    ap.add_argument("--corner-sure", type=float, nargs="+", default=[learned_seg.CORNER_SURE])
     ap.add_argument("--spur-p", type=float, nargs="+", default=[learned_seg.SPUR_P])
     ap.add_argument("--prune", type=int, nargs="+", default=[learned_seg.PRUNE_PX])
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
@@ -77,7 +77,7 @@ def main() -> None:
             ge = 100 * np.mean([r["glyph_exact"] for r in rows])
             tail = f" {ge:10.1f}% {np.mean(cds):6.4f} {np.mean(ious):6.4f}"
         print(
-            f"{sure:4.1f} {c_sure if c_sure is not None else sure:6.1f} {spur_p:6.2f} {prune:5d}"
+            f"{sure:4.1f} {c_sure:6.1f} {spur_p:6.2f} {prune:5d}"
             f" {cont:4d} {ce:10.1f}% " + " ".join(f"{c:5d}" for c in census) + tail,
             flush=True,
         )

@@ -156,6 +156,7 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     from safetensors.numpy import save_file
 
     from calli.bench.mlp import cached_examples
+    from calli.decompose import learned_seg
     from calli.io import write_atomic
 
     torch.set_num_threads(1)
@@ -202,6 +203,10 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
             "training": round(time.time() - t0, 1),
         },
         "scores": info,
+        "decoding": {
+            k: getattr(learned_seg, k)
+            for k in ("SURE", "CORNER_SURE", "SPUR_P", "PRUNE_PX", "STUB_K")
+        },
     }
     write_atomic(weights.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
     log(f"wrote {weights}")

@@ -22,7 +22,7 @@ import numpy as np
 from calli.decompose.learned import mlp
 from calli.errors import InputError
 
-WEIGHTS_NAME = "seg-v2"
+WEIGHTS_NAME = "seg-v3"
 WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
@@ -33,8 +33,10 @@ SPUR_MAX_K = 6.0
 SPUR_P = 0.5
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
-#: How sure (|logit|) the model must be to overrule the rules' decision.
+#: How sure (|logit|) the junction model must be to overrule the rules' decision.
 SURE = 1.0
+#: How sure the corner model must be (seg-v3; seg-v2 used SURE).
+CORNER_SURE = 2.0
 #: The finish drops strokes that add fewer own ink px than this (stubs left at junctions); one
 #: that continues a kept stroke lengthens it instead (``FinishRecipe.prune_continue``).
 PRUNE_PX = 80
@@ -384,7 +386,7 @@ def best_matching(n: int, gain: dict[tuple[int, int], float]) -> list[tuple[int,
     return best(tuple(range(n)))[1]
 
 
-def learned_split(w, sure: float = SURE, detours: dict | None = None):
+def learned_split(w, sure: float = CORNER_SURE, detours: dict | None = None):
     """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where the model
     says (the rules' cuts favoured by ``sure``), then :func:`splice` in the ``detours``."""
     import itertools
@@ -415,15 +417,14 @@ def decompose(
     path: str | None = None,
     sure: float = SURE,
     spur_p: float = SPUR_P,
-    corner_sure: float | None = None,
+    corner_sure: float = CORNER_SURE,
 ):
     """:func:`decompose_skeleton` with the learned spurs, pairing and cuts (``sure``: how sure
-    the junction model must be to overrule the rules; ``corner_sure`` the corner model, by
-    default the same)."""
+    the junction model must be to overrule the rules; ``corner_sure`` the corner model)."""
     from calli.decompose.skeleton import decompose_skeleton
 
     w = load(path)
     detours: dict = {}
     pair = learned_pair(w, sure, spur_p, detours)
-    split = learned_split(w, sure if corner_sure is None else corner_sure, detours)
+    split = learned_split(w, corner_sure, detours)
     return decompose_skeleton(mask, pair=pair, split=split)
