@@ -86,6 +86,8 @@ class SegConfig:
     complex_renders: int = 3
     #: Hold every COMPLEX_EVERY-th complex character of the training range out (seg-v2: no).
     hold_out_complex: bool = True
+    #: Ship the mean of this model's logits and those of these weights (seg-v3: seg-v2's).
+    ensemble_with: str = "seg-v2"
 
 
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
@@ -170,6 +172,12 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
         arrays.update(a)
         info[name] = i
         log(f"{name}: {i}")
+    if cfg.ensemble_with:  # ship the mean of this model's logits and the named weights'
+        base = learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
+        arrays = {
+            **{f"m0.{k}": v for k, v in base.items()},
+            **{f"m1.{k}": v for k, v in arrays.items()},
+        }
     weights = out_dir / f"{WEIGHTS}.safetensors"
     save_file(arrays, str(weights))
     card = {
@@ -177,7 +185,12 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
         "version": 3,
         "config": asdict(cfg),
         "model": {
-            "kind": "three MLPs over spur, junction-pair and corner features",
+            "kind": "three MLPs over spur, junction-pair and corner features"
+            + (
+                f"; the mean of two members' logits (m0: {cfg.ensemble_with}, m1: this run's)"
+                if cfg.ensemble_with
+                else ""
+            ),
             "inference": "numpy",
         },
         "data": {

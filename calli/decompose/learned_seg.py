@@ -239,12 +239,12 @@ def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> dict[tuple[float, float], np
     """
     from calli.decompose.polyline import path_length
 
-    if "spur.w0" not in w:
+    if "spur.w0" not in w and "m0.spur.w0" not in w:
         return {}
     cands = spur_candidates(g, dt)
     if not cands:
         return {}
-    p = 1.0 / (1.0 + np.exp(-mlp(np.array([x for _, x in cands]), w, "spur.")))
+    p = 1.0 / (1.0 + np.exp(-logit(np.array([x for _, x in cands]), w, "spur")))
     deg = g.degrees()
     spurs: dict[int, np.ndarray] = {}  # node → the longest dropped spur's points, from the node
     for k in np.argsort(-p):
@@ -305,6 +305,15 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
     return load_file(str(p))
 
 
+def logit(x: np.ndarray, w: dict[str, np.ndarray], kind: str) -> np.ndarray:
+    """The ``kind`` model's logits (spur, junction, corner); for an ensemble (seg-v3: arrays
+    ``m0.…``, ``m1.…``, one set per member), the mean of its members' logits."""
+    members = sorted({k.split(".")[0] for k in w if k.startswith("m") and k[1].isdigit()})
+    if not members:
+        return mlp(x, w, f"{kind}.")
+    return np.mean([mlp(x, w, f"{m}.{kind}.") for m in members], axis=0)
+
+
 def _ahead(p: np.ndarray, i: int, spur: np.ndarray) -> float:
     """How straight ``spur`` (from p[i], an end of p) continues the piece p: the cosine."""
     v, d = p[i] - p[1 if i == 0 else -2], spur[-1] - spur[0]
@@ -333,7 +342,7 @@ def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | 
             x = np.array(
                 [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
             )
-            p = mlp(x, w, "junction.")
+            p = logit(x, w, "junction")
             # The rules' pairs are favoured by ``sure``, the others held back by as much: a
             # pair goes against the rules only where the model is that sure.
             gain = {
@@ -403,7 +412,7 @@ def learned_split(w, sure: float = CORNER_SURE, detours: dict | None = None):
         x = np.array(
             [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
         )
-        p = mlp(x, w, "corner.")
+        p = logit(x, w, "corner")
         rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
         keep = [(s > -sure) if r else (s > sure) for s, r in zip(p, rule, strict=True)]
         cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
