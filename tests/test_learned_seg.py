@@ -145,3 +145,31 @@ def test_prune_with_join_keeps_a_dropped_stubs_ink():
     assert joined.segments[0] == bar.segments[0] and joined.segments[-1].p2 == (116, 64)
     across = line(56, 60, 56, 68)  # a stub across the bar continues nothing: simply dropped
     assert prune([bar, across], mask, 200, join=True) == [bar]
+
+
+def test_an_ensembles_logit_is_its_members_mean():
+    rng = np.random.default_rng(0)
+
+    def member(prefix):
+        return {
+            f"{prefix}corner.mean": np.zeros(3),
+            f"{prefix}corner.scale": np.ones(3),
+            f"{prefix}corner.w0": rng.normal(size=(4, 3)),
+            f"{prefix}corner.b0": rng.normal(size=4),
+            f"{prefix}corner.w1": rng.normal(size=(1, 4)),
+            f"{prefix}corner.b1": rng.normal(size=1),
+        }
+
+    a, b = member(""), member("")
+    both = {**{f"m0.{k}": v for k, v in a.items()}, **{f"m1.{k}": v for k, v in b.items()}}
+    x = rng.normal(size=(5, 3))
+    one, two = learned_seg.logit(x, a, "corner"), learned_seg.logit(x, b, "corner")
+    assert not np.allclose(one, two)
+    assert np.allclose(learned_seg.logit(x, both, "corner"), (one + two) / 2)
+
+
+def test_shipped_segmentation_is_an_ensemble_with_seg_v2():
+    w = learned_seg.load()
+    v2 = learned_seg.load(str(learned_seg.weights_path("seg-v2")))
+    assert all(np.array_equal(w[f"m0.{k}"], v) for k, v in v2.items())
+    assert any(k.startswith("m1.corner.") for k in w)
