@@ -8,7 +8,8 @@ shape metrics of ``calli bench`` (CD, IoU, τ) and the error census per spec. Th
 segmentation's decoding thresholds are chosen on 4200–4399 (``scripts/seg_sweep.py``), never
 on a benchmark set.
 
-    python scripts/learned_val.py [--start 4000] [--n 150] [--font kaiti|ukai] SPEC...
+    python scripts/learned_val.py [--start 4000] [--n 150] [--font kaiti|ukai] \
+        [--spread | --complex val|train|all] [--seg-weights W] [--corner-sure S] SPEC...
 """
 
 import argparse
@@ -27,10 +28,25 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=4000)
     ap.add_argument("--n", type=int, default=150)
     ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
+    ap.add_argument("--seg-weights", default=None, help="segmentation weights (default: shipped)")
+    ap.add_argument("--corner-sure", type=float, default=None, help="seg-v2: 1")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread)
+    from calli.decompose import learned_seg
+
+    if a.seg_weights:  # every learned segmentation below loads these instead
+        w = learned_seg.load(a.seg_weights)
+        learned_seg.load = lambda path=None: w
+    if a.corner_sure is not None:  # and decodes its corners with this threshold
+        decompose = learned_seg.decompose
+        learned_seg.decompose = lambda mask, path=None: decompose(
+            mask, path, corner_sure=a.corner_sure
+        )
+    chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)
     imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}

@@ -33,15 +33,18 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=4200)
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
     ap.add_argument("--weights", default=None)
     ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
-    ap.add_argument("--corner-sure", type=float, nargs="+", default=[None])
+    ap.add_argument("--corner-sure", type=float, nargs="+", default=[learned_seg.CORNER_SURE])
     ap.add_argument("--spur-p", type=float, nargs="+", default=[learned_seg.SPUR_P])
     ap.add_argument("--prune", type=int, nargs="+", default=[learned_seg.PRUNE_PX])
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
     ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread)
+    chars = validation_chars(a.start, a.n, a.spread, a.complex)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)
@@ -74,7 +77,7 @@ def main() -> None:
             ge = 100 * np.mean([r["glyph_exact"] for r in rows])
             tail = f" {ge:10.1f}% {np.mean(cds):6.4f} {np.mean(ious):6.4f}"
         print(
-            f"{sure:4.1f} {c_sure if c_sure is not None else sure:6.1f} {spur_p:6.2f} {prune:5d}"
+            f"{sure:4.1f} {c_sure:6.1f} {spur_p:6.2f} {prune:5d}"
             f" {cont:4d} {ce:10.1f}% " + " ".join(f"{c:5d}" for c in census) + tail,
             flush=True,
         )

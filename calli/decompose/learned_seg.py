@@ -22,7 +22,7 @@ import numpy as np
 from calli.decompose.learned import mlp
 from calli.errors import InputError
 
-WEIGHTS_NAME = "seg-v2"
+WEIGHTS_NAME = "seg-v3"
 WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
@@ -33,8 +33,10 @@ SPUR_MAX_K = 6.0
 SPUR_P = 0.5
 #: Branches shorter than this many radii always continue (see :func:`learned_pair`).
 STUB_K = 3.0
-#: How sure (|logit|) the model must be to overrule the rules' decision.
+#: How sure (|logit|) the junction model must be to overrule the rules' decision.
 SURE = 1.0
+#: How sure the corner model must be (seg-v3; seg-v2 used SURE).
+CORNER_SURE = 2.0
 #: The finish drops strokes that add fewer own ink px than this (stubs left at junctions); one
 #: that continues a kept stroke lengthens it instead (``FinishRecipe.prune_continue``).
 PRUNE_PX = 80
@@ -237,12 +239,12 @@ def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> dict[tuple[float, float], np
     """
     from calli.decompose.polyline import path_length
 
-    if "spur.w0" not in w:
+    if "spur.w0" not in w and "m0.spur.w0" not in w:
         return {}
     cands = spur_candidates(g, dt)
     if not cands:
         return {}
-    p = 1.0 / (1.0 + np.exp(-mlp(np.array([x for _, x in cands]), w, "spur.")))
+    p = 1.0 / (1.0 + np.exp(-logit(np.array([x for _, x in cands]), w, "spur")))
     deg = g.degrees()
     spurs: dict[int, np.ndarray] = {}  # node → the longest dropped spur's points, from the node
     for k in np.argsort(-p):
@@ -303,6 +305,15 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
     return load_file(str(p))
 
 
+def logit(x: np.ndarray, w: dict[str, np.ndarray], kind: str) -> np.ndarray:
+    """The ``kind`` model's logits (spur, junction, corner); for an ensemble (seg-v3: arrays
+    ``m0.…``, ``m1.…``, one set per member), the mean of its members' logits."""
+    members = sorted({k.split(".")[0] for k in w if k.startswith("m") and k[1].isdigit()})
+    if not members:
+        return mlp(x, w, f"{kind}.")
+    return np.mean([mlp(x, w, f"{m}.{kind}.") for m in members], axis=0)
+
+
 def _ahead(p: np.ndarray, i: int, spur: np.ndarray) -> float:
     """How straight ``spur`` (from p[i], an end of p) continues the piece p: the cosine."""
     v, d = p[i] - p[1 if i == 0 else -2], spur[-1] - spur[0]
@@ -331,7 +342,7 @@ def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | 
             x = np.array(
                 [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
             )
-            p = mlp(x, w, "junction.")
+            p = logit(x, w, "junction")
             # The rules' pairs are favoured by ``sure``, the others held back by as much: a
             # pair goes against the rules only where the model is that sure.
             gain = {
@@ -384,7 +395,7 @@ def best_matching(n: int, gain: dict[tuple[int, int], float]) -> list[tuple[int,
     return best(tuple(range(n)))[1]
 
 
-def learned_split(w, sure: float = SURE, detours: dict | None = None):
+def learned_split(w, sure: float = CORNER_SURE, detours: dict | None = None):
     """A ``split(pts, eps, min_piece)`` for :func:`decompose_skeleton`: cut where the model
     says (the rules' cuts favoured by ``sure``), then :func:`splice` in the ``detours``."""
     import itertools
@@ -401,7 +412,7 @@ def learned_split(w, sure: float = SURE, detours: dict | None = None):
         x = np.array(
             [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
         )
-        p = mlp(x, w, "corner.")
+        p = logit(x, w, "corner")
         rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
         keep = [(s > -sure) if r else (s > sure) for s, r in zip(p, rule, strict=True)]
         cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
@@ -415,15 +426,14 @@ def decompose(
     path: str | None = None,
     sure: float = SURE,
     spur_p: float = SPUR_P,
-    corner_sure: float | None = None,
+    corner_sure: float = CORNER_SURE,
 ):
     """:func:`decompose_skeleton` with the learned spurs, pairing and cuts (``sure``: how sure
-    the junction model must be to overrule the rules; ``corner_sure`` the corner model, by
-    default the same)."""
+    the junction model must be to overrule the rules; ``corner_sure`` the corner model)."""
     from calli.decompose.skeleton import decompose_skeleton
 
     w = load(path)
     detours: dict = {}
     pair = learned_pair(w, sure, spur_p, detours)
-    split = learned_split(w, sure if corner_sure is None else corner_sure, detours)
+    split = learned_split(w, corner_sure, detours)
     return decompose_skeleton(mask, pair=pair, split=split)
