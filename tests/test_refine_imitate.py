@@ -51,3 +51,20 @@ def test_search_never_scores_below_unrefined(knots, glyphs):
     env = StrokeWriter("brush", [g])
     poses = [trim_off_ink(residual_poses(env, k, a), g.dist) for k, a in enumerate(found)]
     assert Writing(env.tool, g.mask, poses).iou == pytest.approx(after)
+
+
+def test_searches_are_cached_and_read_back(glyphs, tmp_path, monkeypatch):
+    from calli.refine import imitate
+
+    first, info = imitate.searched_examples("brush", glyphs[:2], {}, 2, cache=tmp_path)
+    assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 2
+    monkeypatch.setattr(imitate, "search_glyph", lambda *a, **k: pytest.fail("searched again"))
+    again, info2 = imitate.searched_examples("brush", glyphs[:2], {}, 2, cache=tmp_path)
+    assert info2 == info
+    for a, b in zip(first, again, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+    # another tool, knot count or env setting is another search
+    monkeypatch.undo()
+    imitate.searched_examples("brush", glyphs[:1], {"max_offset": 0.02}, 2, cache=tmp_path)
+    assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 3

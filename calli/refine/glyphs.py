@@ -6,9 +6,10 @@ The environment itself (:mod:`calli.refine.env`) reads these; nothing here knows
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -190,3 +191,41 @@ def synthetic_glyphs(n: int, seed: int = 0, size: int = 256) -> list[Strokes]:
         mask = ink(Strokes(canvas, tuple(true))) > 0.5
         out.append(Strokes(canvas, tuple(coarse), encode_glyph(mask), Provenance("synthetic")))
     return out
+
+
+def training_glyphs(
+    decompose: Callable[[np.ndarray], Strokes],
+    manifest: str = "train_1000",
+    limit: int | None = None,
+    font: str = "kaiti",
+    cache: str | Path | None = None,
+) -> list[Strokes]:
+    """Coarse strokes of the manifest's glyphs, as a decomposer gives them.
+
+    Training never sees ground-truth medians: each character is rendered from the font and
+    decomposed by ``decompose(grey) -> Strokes`` (the shipped policies: skeleton+fit).
+    Results are cached as calli.strokes files in ``cache`` (default: none).
+    """
+    from calli.fonts import render_char
+    from calli.formats import dumps, load
+    from calli.resources import data_dir
+    from calli.sources import ensure_font
+
+    chars = (data_dir() / "manifests" / f"{manifest}.txt").read_text(encoding="utf-8").split()
+    chars = chars[:limit] if limit is not None else chars
+    folder = Path(cache) if cache is not None else None
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    font_path = ensure_font(font)
+    out = []
+    for ch in chars:
+        f = folder / f"U+{ord(ch):04X}.json" if folder is not None else None
+        if f is not None and f.is_file():
+            out.append(load(f))
+            continue
+        grey = render_char(font_path, ch, 256).astype(np.float32) / 255.0
+        s = decompose(grey)
+        if f is not None:
+            f.write_text(dumps(s), encoding="utf-8")
+        out.append(s)
+    return [s for s in out if s.strokes and s.glyph_png is not None]

@@ -22,7 +22,10 @@ continues from it, if asked.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -37,7 +40,8 @@ LEVELS = (-1.0, -0.6, -0.3, -0.15, 0.0, 0.15, 0.3, 0.6, 1.0)
 def residual_poses(env: StrokeWriter, k: int, acts: np.ndarray) -> np.ndarray:
     """The poses (N, 4) stroke k of the env's first glyph is written with when the action at
     point i is ``acts[i]`` (N, |a|): StrokeWriter.place for every point at once, untrimmed."""
-    env._begin(env.glyphs[0], k)
+    if getattr(env, "k", None) != k or env.g is not env.glyphs[0]:  # else begun already
+        env._begin(env.glyphs[0], k)
     base, v = env.base, env.V
     a = np.clip(np.asarray(acts, float), -1.0, 1.0)
     nrm = np.column_stack([-v[:, 1], v[:, 0]])
@@ -121,11 +125,27 @@ def searched_examples(
     env_kwargs: dict,
     knots: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    cache: str | Path | None = None,
 ) -> tuple[list[list[np.ndarray]], dict]:
-    """The searched actions of many glyphs (per glyph, per stroke), and what the search reached."""
+    """The searched actions of many glyphs (per glyph, per stroke), and what the search reached.
+
+    ``cache``: a folder where each glyph's search is kept (keyed by the tool, the knots, the env
+    settings and the glyph's points and mask), so that a resumed or repeated run searches a
+    glyph once."""
     found, before, after = [], [], []
     for i, g in enumerate(glyphs):
-        a, b, c = search_glyph(tool, g, env_kwargs, knots)
+        f = _cache_file(cache, tool, g, env_kwargs, knots) if cache is not None else None
+        if f is not None and f.is_file():
+            with np.load(f) as z:
+                a = [z[f"a{k}"] for k in range(len(g.points))]
+                b, c = float(z["before"]), float(z["after"])
+        else:
+            a, b, c = search_glyph(tool, g, env_kwargs, knots)
+            if f is not None:
+                f.parent.mkdir(parents=True, exist_ok=True)
+                tmp = f.with_suffix(".tmp.npz")
+                np.savez(tmp, before=b, after=c, **{f"a{k}": x for k, x in enumerate(a)})
+                tmp.replace(f)
         found.append(a)
         before.append(b)
         after.append(c)
@@ -138,6 +158,14 @@ def searched_examples(
         "iou_searched": float(np.mean(after)),
     }
     return found, info
+
+
+def _cache_file(cache: str | Path, tool: str, g: Glyph, env_kwargs: dict, knots: int) -> Path:
+    h = hashlib.sha1(json.dumps([tool, knots, sorted(env_kwargs.items())]).encode())
+    for p in g.points:
+        h.update(np.ascontiguousarray(p, np.float64).tobytes())
+    h.update(np.packbits(g.mask).tobytes())
+    return Path(cache) / f"{tool}-k{knots}-{h.hexdigest()[:16]}.npz"
 
 
 def gather(
@@ -192,11 +220,13 @@ def warm_start(
     settings,
     seed: int,
     act: Callable[[np.ndarray], np.ndarray],
+    cache: str | Path | None = None,
 ) -> dict:
     """Behaviour cloning of searched actions into a SAC algorithm's actor, before SAC: on
     ``settings.imitate_glyphs`` glyphs drawn (seeded) from ``glyphs``, with
     ``settings.imitate_dagger`` DAgger rounds; ``act(obs)`` is the actor's deterministic
-    action as it stands (calli.refine.sac.actor_fn). What it found and fitted."""
+    action as it stands (calli.refine.sac.actor_fn); ``cache``: where the searches are kept
+    (see :func:`searched_examples`). What it found and fitted."""
     import time
 
     t = time.monotonic()
@@ -204,7 +234,7 @@ def warm_start(
     n = min(settings.imitate_glyphs, len(glyphs))
     pick = [glyphs[i] for i in sorted(int(i) for i in rng.choice(len(glyphs), n, replace=False))]
     env_kwargs = {"max_offset": settings.max_offset, "size_offset": settings.size_offset}
-    found, info = searched_examples(tool, pick, env_kwargs, settings.imitate_knots)
+    found, info = searched_examples(tool, pick, env_kwargs, settings.imitate_knots, cache=cache)
     obs, acts, _ = gather(tool, pick, found, env_kwargs)
     info["examples"] = [len(obs)]
     info["mse"] = [clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed)]

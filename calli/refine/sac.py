@@ -36,6 +36,7 @@ import numpy as np
 
 from calli.formats import Strokes
 from calli.refine.env import OBS_DIM, OBS_VERSION, CalliEnv, Glyph, action_dim
+from calli.refine.glyphs import training_glyphs as training_glyphs  # re-exported
 from calli.utensils import get_tool
 
 CARD_FORMAT = "calli.refine.policy"
@@ -317,7 +318,9 @@ def train_policy(
     elif settings.imitate_glyphs:
         from calli.refine.imitate import warm_start
 
-        info["imitation"] = warm_start(algo, tool, train_data, settings, seed, actor_fn(algo))
+        info["imitation"] = warm_start(
+            algo, tool, train_data, settings, seed, actor_fn(algo), cache=out / "searched"
+        )
     base_seconds = float(state["train_seconds"])
 
     buffer = VectorReplayBuffer(
@@ -498,41 +501,3 @@ def actor_fn(algo) -> Callable[[np.ndarray], np.ndarray]:
         return np.tanh(mu[0].numpy())
 
     return act
-
-
-def training_glyphs(
-    decompose: Callable[[np.ndarray], Strokes],
-    manifest: str = "train_1000",
-    limit: int | None = None,
-    font: str = "kaiti",
-    cache: str | Path | None = None,
-) -> list[Strokes]:
-    """Coarse strokes of the manifest's glyphs, as a decomposer gives them.
-
-    Training never sees ground-truth medians: each character is rendered from the font and
-    decomposed by ``decompose(grey) -> Strokes`` (the shipped policies: the skeleton, unfitted).
-    Results are cached as calli.strokes files in ``cache`` (default: none).
-    """
-    from calli.fonts import render_char
-    from calli.formats import dumps, load
-    from calli.resources import data_dir
-    from calli.sources import ensure_font
-
-    chars = (data_dir() / "manifests" / f"{manifest}.txt").read_text(encoding="utf-8").split()
-    chars = chars[:limit] if limit is not None else chars
-    folder = Path(cache) if cache is not None else None
-    if folder is not None:
-        folder.mkdir(parents=True, exist_ok=True)
-    font_path = ensure_font(font)
-    out = []
-    for ch in chars:
-        f = folder / f"U+{ord(ch):04X}.json" if folder is not None else None
-        if f is not None and f.is_file():
-            out.append(load(f))
-            continue
-        grey = render_char(font_path, ch, 256).astype(np.float32) / 255.0
-        s = decompose(grey)
-        if f is not None:
-            f.write_text(dumps(s), encoding="utf-8")
-        out.append(s)
-    return [s for s in out if s.strokes and s.glyph_png is not None]
