@@ -32,19 +32,38 @@ class _Ink:
     """One stroke drawn on a window of the supersampled canvas: top-left (y0, x0), ss-aligned,
     and the 0/1 mask (uint8) of the window; None for no ink."""
 
-    def __init__(self, tool: Utensil, poses: np.ndarray, canvas_w: int, big: tuple, ss: int):
+    def __init__(
+        self,
+        tool: Utensil,
+        poses: np.ndarray,
+        canvas_w: int,
+        big: tuple,
+        ss: int,
+        cache: dict | None = None,
+    ):
         self.y0 = self.x0 = 0
         self.m: np.ndarray | None = None
-        shapes, prev = [], None
-        for x, y, r, th in np.asarray(poses, float).tolist():  # as render._draw_footprints
-            poly = tool.polygon(x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss)
-            shape = (
-                poly
-                if prev is None
-                else cv2.convexHull(np.concatenate((prev, poly)).astype(np.float32))[:, 0]
-            )
-            shapes.append(np.round(shape * _ONE).astype(np.int32))
-            prev = poly
+        cache = {} if cache is None else cache  # pose(s) → footprint, fixed-point outline
+        shapes, prev, last = [], None, None
+        for pose in np.asarray(poses, float).tolist():  # as render._draw_footprints
+            pose = tuple(pose)
+            poly = cache.get(pose)
+            if poly is None:
+                x, y, r, th = pose
+                poly = cache[pose] = tool.polygon(
+                    x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss
+                )
+            key = (last, pose)
+            shape = cache.get(key)
+            if shape is None:
+                hull = (
+                    poly
+                    if prev is None
+                    else cv2.convexHull(np.concatenate((prev, poly)).astype(np.float32))[:, 0]
+                )
+                shape = cache[key] = np.round(hull * _ONE).astype(np.int32)
+            shapes.append(shape)
+            prev, last = poly, pose
         if not shapes:
             return
         allp = np.vstack(shapes)
@@ -105,6 +124,7 @@ class Writing:
         self.big = (h * self.ss, w * self.ss)
         self.count = np.zeros(self.big, np.uint16)  # strokes inking each supersampled pixel
         self.poses = list(poses)
+        self.cache: dict = {}  # footprints and outlines drawn so far: a search redraws many
         self.inks = [self._ink(p) for p in self.poses]
         for ink in self.inks:
             ink.add_to(self.count)
@@ -112,7 +132,9 @@ class Writing:
         self.inter, self.union = int((cov & mask).sum()), int((cov | mask).sum())
 
     def _ink(self, poses: np.ndarray) -> _Ink:
-        return _Ink(self.tool, poses, self.mask.shape[1], self.big, self.ss)
+        if len(self.cache) > 200_000:
+            self.cache.clear()
+        return _Ink(self.tool, poses, self.mask.shape[1], self.big, self.ss, self.cache)
 
     @property
     def iou(self) -> float:
