@@ -126,10 +126,18 @@ class Writing:
         self.poses = list(poses)
         self.cache: dict = {}  # footprints and outlines drawn so far: a search redraws many
         self.inks = [self._ink(p) for p in self.poses]
+        box = None
         for ink in self.inks:
             ink.add_to(self.count)
-        cov = _covered(self.count > 0, self.ss)
-        self.inter, self.union = int((cov & mask).sum()), int((cov | mask).sum())
+            box = _union(box, ink.box())
+        # Outside the inks' box (ss-aligned) nothing is covered: count only inside it.
+        self.inter, self.union = 0, int(mask.sum())
+        if box is not None:
+            y0, x0, y1, x1 = box
+            cov = _covered(self.count[y0:y1, x0:x1] > 0, self.ss)
+            g = mask[y0 // self.ss : y1 // self.ss, x0 // self.ss : x1 // self.ss]
+            self.inter = int((cov & g).sum())
+            self.union += int((cov & ~g).sum())
 
     def _ink(self, poses: np.ndarray) -> _Ink:
         if len(self.cache) > 200_000:

@@ -236,29 +236,25 @@ class StrokeWriter:
         rel = wrap_deg(self.theta - math.degrees(math.atan2(v[1], v[0]))) / 180.0
         lag = wrap_deg(self.base[j, 3] - self.theta) / 180.0 if self.tool.controls_theta else 0.0
         d = self._split(self.prev_act)
-        return np.clip(
-            np.array(
-                [
-                    j / max(n - 1, 1),
-                    self.r / self.cap,
-                    self._length_ratio(self.size),
-                    rel,
-                    self.RHO[j],
-                    d[0],
-                    d[1],
-                    v[0],
-                    v[1],
-                    self.W[j] / 2 / self.cap - 1.0,
-                    bilinear(self.g.dist, *self.P[j]) / self.cap,
-                    lag,
-                    d[2],
-                    d[3],
-                ],
-                np.float32,
-            ),
-            -1.0,
-            1.0,
-        )
+        x, y = self.P[j].tolist()
+        state = [
+            j / max(n - 1, 1),
+            self.r / self.cap,
+            self._length_ratio(self.size),
+            rel,
+            float(self.RHO[j]),
+            d[0],
+            d[1],
+            float(v[0]),
+            float(v[1]),
+            float(self.W[j]) / 2 / self.cap - 1.0,
+            bilinear(self.g.dist, x, y) / self.cap,
+            lag,
+            d[2],
+            d[3],
+        ]
+        # clipped before the float32 rounding: the same values as np.clip after it
+        return np.array([min(max(s, -1.0), 1.0) for s in state], np.float32)
 
     def _split(self, action: np.ndarray) -> tuple[float, float, float, float]:
         """(δ_along, δ_across, δr, δθ) of an action, 0 where the tool has no such dimension."""
