@@ -48,16 +48,18 @@ def main() -> None:
     row = {k: float(np.mean(v)) for k, v in cols.items()}
     row["new_better_glyphs"] = int((np.array(cols["new"]) > np.array(cols["shipped"])).sum())
     row["new_worse_glyphs"] = int((np.array(cols["new"]) < np.array(cols["shipped"])).sum())
+    row["new_below_unrefined"] = int((np.array(cols["new"]) < np.array(cols["unrefined"])).sum())
     print(f"{tool}, {len(pick)} held-out validation glyphs of train_1000\n")
     print(
         "| IoU | unrefined | shipped: refined | shipped: policy alone | new: refined "
-        "| new: policy alone | new better / worse than shipped (refined) |"
+        "| new: policy alone | new better / worse than shipped (refined) "
+        "| new refined below unrefined |"
     )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     print(
         f"| {tool} | {row['unrefined']:.4f} | {row['shipped']:.4f} | {row['shipped alone']:.4f} "
         f"| {row['new']:.4f} | {row['new alone']:.4f} | {row['new_better_glyphs']} / "
-        f"{row['new_worse_glyphs']} |"
+        f"{row['new_worse_glyphs']} | {row['new_below_unrefined']} |"
     )
     if args.json:
         with open(args.json, "w") as f:
