@@ -43,25 +43,27 @@ class _Ink:
     ):
         self.y0 = self.x0 = 0
         self.m: np.ndarray | None = None
-        cache = {} if cache is None else cache  # pose(s) → footprint, fixed-point outline
         shapes, prev, last = [], None, None
         for pose in np.asarray(poses, float).tolist():  # as render._draw_footprints
             pose = tuple(pose)
-            poly = cache.get(pose)
+            # ``cache``: pose → footprint, (previous pose, pose) → fixed-point outline
+            poly = cache.get(pose) if cache is not None else None
             if poly is None:
                 x, y, r, th = pose
-                poly = cache[pose] = tool.polygon(
-                    x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss
-                )
+                poly = tool.polygon(x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss)
+                if cache is not None:
+                    cache[pose] = poly
             key = (last, pose)
-            shape = cache.get(key)
+            shape = cache.get(key) if cache is not None else None
             if shape is None:
                 hull = (
                     poly
                     if prev is None
                     else cv2.convexHull(np.concatenate((prev, poly)).astype(np.float32))[:, 0]
                 )
-                shape = cache[key] = np.round(hull * _ONE).astype(np.int32)
+                shape = np.round(hull * _ONE).astype(np.int32)
+                if cache is not None:
+                    cache[key] = shape
             shapes.append(shape)
             prev, last = poly, pose
         if not shapes:
@@ -117,14 +119,21 @@ class Writing:
     a stroke's poses can be tried (:meth:`iou_with`) and changed (:meth:`set`) at the cost of
     that stroke's window."""
 
-    def __init__(self, tool: Utensil, mask: np.ndarray, poses: Sequence[np.ndarray]):
+    def __init__(
+        self,
+        tool: Utensil,
+        mask: np.ndarray,
+        poses: Sequence[np.ndarray],
+        keep_drawn: bool = False,
+    ):
         self.tool, self.mask = tool, mask
         h, w = mask.shape
         self.ss = supersampling(h, w)
         self.big = (h * self.ss, w * self.ss)
         self.count = np.zeros(self.big, np.uint16)  # strokes inking each supersampled pixel
         self.poses = list(poses)
-        self.cache: dict = {}  # footprints and outlines drawn so far: a search redraws many
+        # with keep_drawn, the footprints and outlines drawn so far: a search redraws many
+        self.cache: dict | None = {} if keep_drawn else None
         self.inks = [self._ink(p) for p in self.poses]
         box = None
         for ink in self.inks:
@@ -140,7 +149,7 @@ class Writing:
             self.union += int((cov & ~g).sum())
 
     def _ink(self, poses: np.ndarray) -> _Ink:
-        if len(self.cache) > 200_000:
+        if self.cache is not None and len(self.cache) > 200_000:
             self.cache.clear()
         return _Ink(self.tool, poses, self.mask.shape[1], self.big, self.ss, self.cache)
 

@@ -98,7 +98,10 @@ def search_glyph(
 
     per = [knots if knots > 0 else n for n in n_pts]  # 0: a knot at every point
     writing = Writing(
-        env.tool, glyph.mask, [poses(k, np.zeros((per[k], dim))) for k in range(len(n_pts))]
+        env.tool,
+        glyph.mask,
+        [poses(k, np.zeros((per[k], dim))) for k in range(len(n_pts))],
+        keep_drawn=True,
     )
     start, found = writing.iou, []
     for k in range(len(n_pts)):
