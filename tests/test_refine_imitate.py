@@ -68,3 +68,23 @@ def test_searches_are_cached_and_read_back(glyphs, tmp_path, monkeypatch):
     monkeypatch.undo()
     imitate.searched_examples("brush", glyphs[:1], {"max_offset": 0.02}, 2, cache=tmp_path)
     assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 3
+
+
+@pytest.mark.parametrize("tool", ["brush", "fude", "marker"])
+def test_writing_that_keeps_its_drawing_scores_the_same(tool, glyphs):
+    """keep_drawn (the search's) reuses footprints by pose: every IoU is the same, exactly."""
+    rng = np.random.default_rng(1)
+    g = glyphs[1]
+    env = StrokeWriter(tool, [g])
+    zero = [residual_poses(env, k, np.zeros((len(p), env.act_dim))) for k, p in enumerate(g.points)]
+    plain, kept = Writing(env.tool, g.mask, zero), Writing(env.tool, g.mask, zero, keep_drawn=True)
+    assert plain.cache is None and kept.cache is not None
+    for _ in range(3):
+        for k, p in enumerate(g.points):
+            acts = rng.uniform(-1, 1, (len(p), env.act_dim))
+            acts[: len(p) // 2] = 0.0  # half the poses as before: drawn again from the cache
+            cand = residual_poses(env, k, acts)
+            assert kept.iou_with(k, cand) == plain.iou_with(k, cand)
+            assert kept.set(k, cand, True) == plain.set(k, cand, True)
+            assert kept.iou == plain.iou
+    assert kept.cache
