@@ -32,19 +32,40 @@ class _Ink:
     """One stroke drawn on a window of the supersampled canvas: top-left (y0, x0), ss-aligned,
     and the 0/1 mask (uint8) of the window; None for no ink."""
 
-    def __init__(self, tool: Utensil, poses: np.ndarray, canvas_w: int, big: tuple, ss: int):
+    def __init__(
+        self,
+        tool: Utensil,
+        poses: np.ndarray,
+        canvas_w: int,
+        big: tuple,
+        ss: int,
+        cache: dict | None = None,
+    ):
         self.y0 = self.x0 = 0
         self.m: np.ndarray | None = None
-        shapes, prev = [], None
-        for x, y, r, th in np.asarray(poses, float).tolist():  # as render._draw_footprints
-            poly = tool.polygon(x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss)
-            shape = (
-                poly
-                if prev is None
-                else cv2.convexHull(np.concatenate((prev, poly)).astype(np.float32))[:, 0]
-            )
-            shapes.append(np.round(shape * _ONE).astype(np.int32))
-            prev = poly
+        shapes, prev, last = [], None, None
+        for pose in np.asarray(poses, float).tolist():  # as render._draw_footprints
+            pose = tuple(pose)
+            # ``cache``: pose → footprint, (previous pose, pose) → fixed-point outline
+            poly = cache.get(pose) if cache is not None else None
+            if poly is None:
+                x, y, r, th = pose
+                poly = tool.polygon(x * ss - 0.5, y * ss - 0.5, r * ss, th, canvas_w * ss)
+                if cache is not None:
+                    cache[pose] = poly
+            key = (last, pose)
+            shape = cache.get(key) if cache is not None else None
+            if shape is None:
+                hull = (
+                    poly
+                    if prev is None
+                    else cv2.convexHull(np.concatenate((prev, poly)).astype(np.float32))[:, 0]
+                )
+                shape = np.round(hull * _ONE).astype(np.int32)
+                if cache is not None:
+                    cache[key] = shape
+            shapes.append(shape)
+            prev, last = poly, pose
         if not shapes:
             return
         allp = np.vstack(shapes)
@@ -98,21 +119,39 @@ class Writing:
     a stroke's poses can be tried (:meth:`iou_with`) and changed (:meth:`set`) at the cost of
     that stroke's window."""
 
-    def __init__(self, tool: Utensil, mask: np.ndarray, poses: Sequence[np.ndarray]):
+    def __init__(
+        self,
+        tool: Utensil,
+        mask: np.ndarray,
+        poses: Sequence[np.ndarray],
+        keep_drawn: bool = False,
+    ):
         self.tool, self.mask = tool, mask
         h, w = mask.shape
         self.ss = supersampling(h, w)
         self.big = (h * self.ss, w * self.ss)
         self.count = np.zeros(self.big, np.uint16)  # strokes inking each supersampled pixel
         self.poses = list(poses)
+        # with keep_drawn, the footprints and outlines drawn so far: a search redraws many
+        self.cache: dict | None = {} if keep_drawn else None
         self.inks = [self._ink(p) for p in self.poses]
+        box = None
         for ink in self.inks:
             ink.add_to(self.count)
-        cov = _covered(self.count > 0, self.ss)
-        self.inter, self.union = int((cov & mask).sum()), int((cov | mask).sum())
+            box = _union(box, ink.box())
+        # Outside the inks' box (ss-aligned) nothing is covered: count only inside it.
+        self.inter, self.union = 0, int(mask.sum())
+        if box is not None:
+            y0, x0, y1, x1 = box
+            cov = _covered(self.count[y0:y1, x0:x1] > 0, self.ss)
+            g = mask[y0 // self.ss : y1 // self.ss, x0 // self.ss : x1 // self.ss]
+            self.inter = int((cov & g).sum())
+            self.union += int((cov & ~g).sum())
 
     def _ink(self, poses: np.ndarray) -> _Ink:
-        return _Ink(self.tool, poses, self.mask.shape[1], self.big, self.ss)
+        if self.cache is not None and len(self.cache) > 200_000:
+            self.cache.clear()
+        return _Ink(self.tool, poses, self.mask.shape[1], self.big, self.ss, self.cache)
 
     @property
     def iou(self) -> float:
