@@ -34,8 +34,6 @@ def _thinning():
     import sys
     from pathlib import Path
 
-    if _FAILED:
-        return None
     module = sys.modules.get(_THINNING)
     if module is None:
         try:
@@ -53,12 +51,11 @@ def _thinning():
 
 def skeletonize(mask: np.ndarray) -> np.ndarray:
     """``skimage.morphology.skeletonize`` of a 2-D mask (bool, the same pixels)."""
-    thin = _thinning()
+    thin = None if _FAILED else _thinning()
     if thin is not None:
         try:
             return np.asarray(thin(np.asarray(mask).astype(bool, order="C", copy=False)), bool)
         except (TypeError, ValueError):  # a scikit-image whose private function changed
-            _thinning.cache_clear()
             _FAILED.append(True)
     from skimage.morphology import skeletonize as public
 

@@ -18,19 +18,14 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics, percharacter
-from calli.bench.train_seg import validation_chars
+from calli.bench.train_seg import add_selection_options, selected_chars
 from calli.decompose.methods import make
 from calli.sources import ensure_font, hanzi_writer_dir
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--start", type=int, default=4000)
-    ap.add_argument("--n", type=int, default=150)
-    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
-    ap.add_argument(
-        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
-    )
+    add_selection_options(ap, n=150)
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("--seg-weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("--corner-sure", type=float, default=None, help="seg-v2: 1")
@@ -46,7 +41,7 @@ def main() -> None:
         learned_seg.decompose = lambda mask, path=None: decompose(
             mask, path, corner_sure=a.corner_sure
         )
-    chars = validation_chars(a.start, a.n, a.spread, a.complex)
+    chars = selected_chars(a)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)
     imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}

@@ -26,7 +26,7 @@ from collections import Counter
 
 from calli.bench import build as kb
 from calli.bench import percharacter
-from calli.bench.train_seg import validation_chars
+from calli.bench.train_seg import add_selection_options, selected_chars
 from calli.decompose import learned_seg
 from calli.decompose import learned_seg_labels as labels
 from calli.decompose.finish import FinishRecipe, finish
@@ -156,17 +156,12 @@ def picture(path, grey, meds, pred, title):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--start", type=int, default=4000)
-    ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
-    ap.add_argument(
-        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
-    )
+    add_selection_options(ap)
     ap.add_argument("--weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("--fit", action="store_true", help="fit the geometry (slower; count same)")
     ap.add_argument("--pictures", default=None)
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread, a.complex)
+    chars = selected_chars(a)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)

@@ -16,7 +16,7 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics
-from calli.bench.train_seg import validation_chars
+from calli.bench.train_seg import add_selection_options, selected_chars
 from calli.decompose.methods import make
 from calli.sources import ensure_font
 
@@ -48,18 +48,13 @@ def picture(path, grey, outs, names, title):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--start", type=int, default=4000)
-    ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
-    ap.add_argument(
-        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
-    )
+    add_selection_options(ap)
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("--worst", type=int, default=12)
     ap.add_argument("--pictures", default=None)
     ap.add_argument("specs", nargs="*", default=["learned+fit", "skeleton+fit"])
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread, a.complex)
+    chars = selected_chars(a)
     font = ensure_font(a.font)
     shape = (kb.SIZE_PX, kb.SIZE_PX)
     runs = [make(s) for s in a.specs]

@@ -19,7 +19,7 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics, percharacter
-from calli.bench.train_seg import validation_chars
+from calli.bench.train_seg import add_selection_options, selected_chars
 from calli.decompose import learned_seg
 from calli.decompose.finish import FinishRecipe, finish
 from calli.decompose.learned import reorder
@@ -30,12 +30,7 @@ from calli.sources import ensure_font, hanzi_writer_dir
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--start", type=int, default=4200)
-    ap.add_argument("--n", type=int, default=200)
-    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
-    ap.add_argument(
-        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
-    )
+    add_selection_options(ap, start=4200, n=200)
     ap.add_argument("--weights", default=None)
     ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
     ap.add_argument("--corner-sure", type=float, nargs="+", default=[learned_seg.CORNER_SURE])
@@ -44,7 +39,7 @@ def main() -> None:
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
     ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
-    chars = validation_chars(a.start, a.n, a.spread, a.complex)
+    chars = selected_chars(a)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)

@@ -44,6 +44,22 @@ def complex_split(chars: list) -> tuple[list, list]:
     return train[::COMPLEX_EVERY], [ch for ch in chars[VALIDATION_START:] if n[ch] >= COMPLEX_MIN]
 
 
+def add_selection_options(ap, start: int = VALIDATION_START, n: int = 100) -> None:
+    """The validation scripts' choice of characters (``--start``, ``--n``, ``--spread``,
+    ``--complex``) on an argparse parser; :func:`selected_chars` reads them back."""
+    ap.add_argument("--start", type=int, default=start)
+    ap.add_argument("--n", type=int, default=n)
+    ap.add_argument("--spread", action="store_true", help="spread over stroke counts")
+    ap.add_argument(
+        "--complex", choices=("val", "train", "all"), default="", help="the complex set"
+    )
+
+
+def selected_chars(args) -> list:
+    """:func:`validation_chars` of the options :func:`add_selection_options` added."""
+    return validation_chars(args.start, args.n, args.spread, args.complex)
+
+
 def validation_chars(
     start: int = VALIDATION_START, n: int = 100, spread: bool = False, complex: str = ""
 ) -> list:
