@@ -137,12 +137,20 @@ def resample_polyline(pts: np.ndarray, step_px: float) -> np.ndarray:
     pts = np.asarray(pts, dtype=float)
     if len(pts) < 2:
         return pts.copy()
-    d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1))]
-    if d[-1] <= 0:
+    # np.linalg.norm(np.diff(...), axis=1), np.r_[0, cumsum] and np.linspace(0, d[-1], n),
+    # written out: the same arithmetic without their overhead (this runs for every stroke)
+    step = pts[1:, :2] - pts[:-1, :2]
+    d = np.empty(len(pts))
+    d[0] = 0.0
+    np.cumsum(np.sqrt(np.add.reduce(step * step, axis=1)), out=d[1:])
+    total = float(d[-1])
+    if total <= 0:
         return pts[:1].copy()
-    n = max(2, int(np.ceil(d[-1] / step_px)) + 1)
-    s = np.linspace(0.0, d[-1], n)
-    return np.column_stack([np.interp(s, d, pts[:, k]) for k in range(pts.shape[1])])
+    n = max(2, math.ceil(total / step_px) + 1)
+    s = np.arange(n, dtype=float)
+    s *= total / (n - 1)
+    s[-1] = total
+    return np.stack([np.interp(s, d, pts[:, k]) for k in range(pts.shape[1])], axis=1)
 
 
 def _solve_control(pts: np.ndarray, t: np.ndarray, p0: np.ndarray, p2: np.ndarray) -> np.ndarray:

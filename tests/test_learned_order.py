@@ -85,3 +85,15 @@ def test_shipped_model_on_degenerate_strokes():
     assert sorted(learned.decode(s)) == [0, 1, 2]
     many = [np.array([[10.0 + 7 * k, 20], [12 + 7 * k, 230]]) for k in range(30)]
     assert sorted(learned.decode(learned.pair_logits(w, many, 256.0))) == list(range(30))
+
+
+def test_split_head_equals_the_plain_mlp_on_assembled_rows():
+    w = learned.load()
+    lines = _glyph()
+    tok, ii, jj, x = learned.features(lines, 256.0)
+    h = learned.encode(w, tok)
+    plain = learned.mlp(np.hstack([h[ii], h[jj], x]), w, "head_")
+    _, _, _, parts = learned._parts(lines, 256.0)
+    split = learned._head(w, h, ii, jj, *parts)
+    assert np.allclose(split, plain, rtol=1e-9, atol=1e-9)
+    assert not np.allclose(split, 0.0)

@@ -50,7 +50,7 @@ def stroke_features(lines: list[np.ndarray], size: float) -> np.ndarray:
     out = np.zeros((n, N_STROKE))
     for k, p in enumerate(lines):
         q = p / size
-        seg = np.hypot(*np.diff(q, axis=0).T) if len(q) > 1 else np.zeros(0)
+        seg = np.hypot(*(q[1:] - q[:-1]).T) if len(q) > 1 else np.zeros(0)
         length = float(seg.sum())
         a = q[min(len(q) - 1, max(1, len(q) * 2 // 5))] - q[0]
         b = q[-1] - q[max(0, len(q) - 1 - max(1, len(q) * 2 // 5))]
@@ -76,19 +76,18 @@ def _cut_paths(lines: list[np.ndarray], size: float) -> list[list[tuple[int, int
     """Each stroke's path down the rules' component cuts (:func:`calli.decompose.order`):
     one (axis, side, group size) per cut, axis 1 a horizontal line (top/bottom), 0 a vertical
     one (left/right), side 0 the group written first."""
-    from calli.decompose.order import CUT_TOL, _cut
+    from calli.decompose.order import CUT_TOL, _cut, line_counts
     from calli.geometry import resample_polyline
 
-    dense = (resample_polyline(p, 1.0) if len(p) > 1 else p for p in lines)
-    ranked = {i: (np.sort(d[:, 0]), np.sort(d[:, 1])) for i, d in enumerate(dense)}
+    counts = line_counts([resample_polyline(p, 1.0) if len(p) > 1 else p for p in lines])
     paths: list[list[tuple[int, int, int]]] = [[] for _ in lines]
     tol = CUT_TOL * size
 
     def rec(items: list[int]) -> None:
         if len(items) <= 1:
             return
-        cost_h, by_y = _cut(items, ranked, 1, tol)
-        cost_v, by_x = _cut(items, ranked, 0, tol)
+        cost_h, by_y = _cut(items, counts, 1, tol)
+        cost_v, by_x = _cut(items, counts, 0, tol)
         if not (np.isfinite(cost_h) or np.isfinite(cost_v)):
             return
         axis, groups = (1, by_y) if cost_h <= cost_v else (0, by_x)
@@ -190,7 +189,14 @@ def features(lines: list[np.ndarray], size: float):
     start, whether they cross (away from their ends), and whether either box holds the other;
     then the glyph context of :func:`_context`, both strokes' and the pair's.
     """
-    from calli.decompose.polyline import douglas_peucker
+    tok, ii, jj, (f, per, extra, pair) = _parts(lines, size)
+    return tok, ii, jj, np.hstack([f[ii], f[jj], extra, per[ii], per[jj], pair])
+
+
+def _parts(lines: list[np.ndarray], size: float):
+    """:func:`features` with the pair rows unassembled: tokens, i, j and (per-stroke
+    features, per-stroke context, the pair's own columns, the pair context)."""
+    from calli.decompose.polyline import douglas_peucker_many
 
     f = stroke_features(lines, size)
     n = len(f)
@@ -198,7 +204,10 @@ def features(lines: list[np.ndarray], size: float):
     a, b = f[ii], f[jj]
     ox = np.minimum(a[:, 6], b[:, 6]) - np.maximum(a[:, 4], b[:, 4])  # x overlap of boxes
     oy = np.minimum(a[:, 7], b[:, 7]) - np.maximum(a[:, 5], b[:, 5])
-    simple = [p[douglas_peucker(p, 1.5)] if len(p) > 2 else p for p in lines]
+    simple = [
+        p[v] if len(p) > 2 else p
+        for p, v in zip(lines, douglas_peucker_many(lines, 1.5), strict=True)
+    ]
     cross = _crossings(simple, 0.04 * size).astype(float)
     inside = lambda p, q: (  # noqa: E731
         (p[:, 4] <= q[:, 4]) & (p[:, 5] <= q[:, 5]) & (p[:, 6] >= q[:, 6]) & (p[:, 7] >= q[:, 7])
@@ -220,8 +229,7 @@ def features(lines: list[np.ndarray], size: float):
         ]
     )
     per, pair = _context(lines, simple, size)
-    x = np.hstack([a, b, extra, per[ii], per[jj], pair[ii, jj]])
-    return np.hstack([f, per, _shape(lines, size)]), ii, jj, x
+    return np.hstack([f, per, _shape(lines, size)]), ii, jj, (f, per, extra, pair[ii, jj])
 
 
 def _crossings(polys: list[np.ndarray], margin: float) -> np.ndarray:
@@ -287,17 +295,45 @@ def pair_logits(w: dict[str, np.ndarray], lines: list[np.ndarray], size: float) 
     s = np.zeros((n, n))
     if n < 2:
         return s
+    raw = np.zeros((n, n))
     if "in_w" not in w:  # a pairwise MLP (order-v2)
         _, ii, jj, x = features(lines, size)
-        raw = np.zeros((n, n))
         raw[ii, jj] = mlp(x, w)
         return raw - raw.T
-    tok, ii, jj, x = features(lines, size)
-    h = encode(w, tok)
-    raw = np.zeros((n, n))
-    raw[ii, jj] = mlp(np.hstack([h[ii], h[jj], x]), w, "head_")
-    s = raw - raw.T
-    return s
+    tok, ii, jj, parts = _parts(lines, size)
+    raw[ii, jj] = _head(w, encode(w, tok), ii, jj, *parts)
+    return raw - raw.T
+
+
+def _head(w, h, ii, jj, f, per, extra, pair) -> np.ndarray:
+    """The head MLP on the rows [h_i, h_j, the pair's features] (as :func:`mlp` would take
+    them), with its first layer split by where the columns come from: the columns of i or of j
+    alone go through it once per stroke, not once per pair (the same sums, in another order)."""
+    d = h.shape[1]
+    mean, scale, w0 = w["head_mean"], w["head_scale"], w["head_w0"]
+    if len(mean) != 2 * d + N_PAIR:  # weights trained on fewer columns
+        x = np.hstack([f[ii], f[jj], extra, per[ii], per[jj], pair])
+        return mlp(np.hstack([h[ii], h[jj], x]), w, "head_")
+    cols = np.arange(2 * d + N_PAIR)
+    x0 = 2 * d  # where the pair's columns start: f_i, f_j, extra, per_i, per_j, pair
+    ends = np.cumsum([N_STROKE, N_STROKE, 12, N_STROKE2, N_STROKE2, N_EXTRA2]) + x0
+    side = np.split(cols[x0:], ends[:-1] - x0)
+    own_i = np.r_[cols[:d], side[0], side[3]]
+    own_j = np.r_[cols[d:x0], side[1], side[4]]
+    shared = np.r_[side[2], side[5]]
+
+    def layer(cols: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return ((x - mean[cols]) / scale[cols]) @ w0[:, cols].T
+
+    stroke = np.hstack([h, f, per])
+    z = layer(own_i, stroke)[ii] + layer(own_j, stroke)[jj]
+    z += layer(shared, np.hstack([extra, pair]))
+    z += w["head_b0"]
+    k = 1
+    while f"head_w{k}" in w:
+        z = np.maximum(z, 0.0) @ w[f"head_w{k}"].T + w[f"head_b{k}"]
+        k += 1
+    return z[:, 0]
 
 
 def _layer_norm(x: np.ndarray, g: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -11,13 +11,14 @@ strokes it proposes; the shared finish uses it to place strokes the ink guarante
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from calli.decompose.polyline import (
     cumulative_length,
     direction_class,
-    douglas_peucker,
+    douglas_peucker_many,
     path_length,
     point_at,
 )
@@ -28,24 +29,50 @@ CUT_TOL = 0.12
 NEAR = 0.04
 
 
+@dataclass(frozen=True)
+class LineCounts:
+    """How many of each stroke's points (1 px apart) lie before each half-pixel line, per axis:
+    what every cut of :func:`_cut` reads, counted once per glyph instead of once per cut."""
+
+    first: tuple[int, int]  # per axis: the first line sits at first + 1.5
+    before: tuple[np.ndarray, np.ndarray]  # per axis (n, L): points before each line
+    lo: tuple[np.ndarray, np.ndarray]  # per axis (n,): each stroke's lowest coordinate
+    hi: tuple[np.ndarray, np.ndarray]  # ... and highest
+    total: np.ndarray  # (n,) points per stroke
+
+
+def line_counts(dense: list[np.ndarray]) -> LineCounts:
+    """:class:`LineCounts` of strokes given as their points 1 px apart."""
+    first, before, lo, hi = [], [], [], []
+    for axis in (0, 1):
+        coords = [np.sort(d[:, axis]) for d in dense]
+        lo.append(np.array([float(c[0]) for c in coords]))
+        hi.append(np.array([float(c[-1]) for c in coords]))
+        f = math.floor(lo[-1].min())
+        grid = np.arange(f + 1.5, math.ceil(hi[-1].max()) - 1, 1.0)
+        first.append(f)
+        before.append(np.array([np.searchsorted(c, grid) for c in coords]).reshape(len(dense), -1))
+    total = np.array([len(d) for d in dense])
+    return LineCounts(tuple(first), tuple(before), tuple(lo), tuple(hi), total)
+
+
 def _cut(
-    items: list[int], ranked: dict[int, tuple[np.ndarray, np.ndarray]], axis: int, tol: float
+    items: list[int], counts: LineCounts, axis: int, tol: float
 ) -> tuple[float, list[list[int]]]:
     """The best line across ``axis`` (0: a vertical line, 1: a horizontal one) splitting strokes.
 
     Each stroke goes to the side holding most of its length; a line is allowed when no stroke
     has more than ``tol`` px of its length on its other side. The best allowed line leaves the
-    least such length. Returns (cost, [before, after]) or (inf, [items]). ``ranked``: each
-    stroke's x and y at 1-px steps, sorted.
+    least such length. Returns (cost, [before, after]) or (inf, [items]). The candidate lines
+    lie every pixel between the items' extremes (:func:`line_counts` counts the points).
     """
-    coords = {i: ranked[i][axis] for i in items}
-    lo = min(float(c[0]) for c in coords.values())
-    hi = max(float(c[-1]) for c in coords.values())
-    lines = np.arange(math.floor(lo) + 1.5, math.ceil(hi) - 1, 1.0)
-    if len(lines) == 0:
+    lo = math.floor(float(counts.lo[axis][items].min()))
+    n_lines = len(np.arange(lo + 1.5, math.ceil(float(counts.hi[axis][items].max())) - 1, 1.0))
+    if n_lines == 0:
         return math.inf, [items]
-    before = np.array([np.searchsorted(coords[i], lines) for i in items])  # (n, L) points before
-    total = np.array([len(coords[i]) for i in items])[:, None]
+    s = lo - counts.first[axis]
+    before = counts.before[axis][items, s : s + n_lines]  # (n, L) points before each line
+    total = counts.total[items][:, None]
     minority = np.minimum(before, total - before)  # (n, L), in px: points are 1 px apart
     ok = (
         (minority.max(axis=0) <= tol)
@@ -97,7 +124,8 @@ def _crossing(a: np.ndarray, b: np.ndarray, margin: float) -> bool:
 
 def _cross_first(order: list[int], polys: list[np.ndarray], margin: float) -> list[int]:
     """Move each vertical stroke after the horizontal strokes that cross it (十, 中, 木)."""
-    simple = {i: polys[i][douglas_peucker(polys[i], 1.5)] for i in order}
+    kept = douglas_peucker_many([polys[i] for i in order], 1.5)
+    simple = {i: polys[i][v] for i, v in zip(order, kept, strict=True)}
     kind = {i: _heading(polys[i]) for i in order}  # 横折 counts as 横
     out = list(order)
     for v in [i for i in order if kind[i] == "D"]:
@@ -136,14 +164,13 @@ def order_strokes(polys: list[np.ndarray], height: float) -> list[np.ndarray]:
     strokes that no line separates are ordered by :func:`_bands`.
     """
     tol = CUT_TOL * height
-    dense = (resample_polyline(p, 1.0) for p in polys)
-    ranked = {i: (np.sort(d[:, 0]), np.sort(d[:, 1])) for i, d in enumerate(dense)}
+    counts = line_counts([resample_polyline(p, 1.0) for p in polys])
 
     def rec(items: list[int]) -> list[int]:
         if len(items) <= 1:
             return items
-        cost_h, by_y = _cut(items, ranked, 1, tol)
-        cost_v, by_x = _cut(items, ranked, 0, tol)
+        cost_h, by_y = _cut(items, counts, 1, tol)
+        cost_v, by_x = _cut(items, counts, 0, tol)
         if math.isfinite(cost_h) or math.isfinite(cost_v):
             groups = by_y if cost_h <= cost_v else by_x
             return [i for grp in groups for i in rec(grp)]

@@ -7,6 +7,7 @@ into a calli stroke. Points are (x, y) in pixel indices unless a function says o
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,7 +25,7 @@ def path_length(pts: np.ndarray) -> float:
     """Total length of a polyline."""
     if len(pts) < 2:
         return 0.0
-    d = np.diff(pts, axis=0)
+    d = pts[1:] - pts[:-1]
     return float(np.hypot(d[:, 0], d[:, 1]).sum())
 
 
@@ -32,7 +33,7 @@ def cumulative_length(pts: np.ndarray) -> np.ndarray:
     """Cumulative arc length at each point, starting at 0."""
     out = np.zeros(len(pts))
     if len(pts) > 1:
-        d = np.diff(pts, axis=0)
+        d = pts[1:] - pts[:-1]
         np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=out[1:])
     return out
 
@@ -56,8 +57,13 @@ def direction(
     pts: np.ndarray, r: float, near_k: float = DIR_NEAR, far_k: float = DIR_FAR
 ) -> np.ndarray:
     """Unit direction of a polyline from its first point, measured between near_k·r and far_k·r."""
-    arc = cumulative_length(pts)
-    total = path_length(pts)
+    arc = np.zeros(len(pts))
+    total = 0.0
+    if len(pts) > 1:  # cumulative_length and path_length, from one set of piece lengths
+        d = pts[1:] - pts[:-1]
+        piece = np.hypot(d[:, 0], d[:, 1])
+        np.cumsum(piece, out=arc[1:])
+        total = float(piece.sum())
     near, far = min(near_k * r, 0.3 * total), min(far_k * r + 3.0, total)
     v = point_at(pts, far, arc) - point_at(pts, near, arc)
     n = np.hypot(*v)
@@ -66,22 +72,51 @@ def direction(
 
 def douglas_peucker(pts: np.ndarray, eps: float) -> list[int]:
     """Douglas–Peucker vertex indices (first and last included)."""
-    keep = {0, len(pts) - 1}
-    stack = [(0, len(pts) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
-            continue
-        a, b = pts[i], pts[j]
-        ab = b - a
-        n = np.hypot(*ab)
-        rel = pts[i + 1 : j] - a
-        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / n if n > 1e-9 else np.hypot(*rel.T)
-        k = int(np.argmax(d))
-        if d[k] > eps:
-            keep.add(i + 1 + k)
-            stack += [(i, i + 1 + k), (i + 1 + k, j)]
-    return sorted(keep)
+    return douglas_peucker_many([pts], eps)[0]
+
+
+def douglas_peucker_many(polys: Sequence[np.ndarray], eps: float) -> list[list[int]]:
+    """:func:`douglas_peucker` of every polyline, the pieces of one depth of every polyline's
+    recursion at once: each piece splits at the interior point farthest from its chord (the
+    first of equals) while that point lies farther than ``eps``."""
+    keeps = [{0, len(p) - 1} for p in polys]
+    live = [k for k, p in enumerate(polys) if len(p) > 2]
+    if live:
+        pts = np.concatenate([np.asarray(polys[k], float)[:, :2] for k in live])
+        sizes = np.array([len(polys[k]) for k in live])
+        base = np.zeros(len(polys), np.int64)
+        base[live] = np.cumsum(sizes) - sizes
+        owner = np.array(live)
+        lo, hi = base[owner], base[owner] + sizes - 1
+    else:
+        lo = hi = owner = np.zeros(0, np.int64)
+    while len(lo):
+        span = hi - lo - 1  # interior points of each piece
+        many = span > 0
+        owner, lo, hi, span = owner[many], lo[many], hi[many], span[many]
+        if not len(lo):
+            break
+        first = np.cumsum(span) - span
+        which = np.repeat(np.arange(len(lo)), span)
+        idx = lo[which] + 1 + (np.arange(int(span.sum())) - first[which])
+        a = pts[lo]
+        ab = pts[hi] - a
+        n = np.hypot(ab[:, 0], ab[:, 1])
+        rel = pts[idx] - a[which]
+        line = n > 1e-9
+        abw = ab[which]
+        d = np.abs(abw[:, 0] * rel[:, 1] - abw[:, 1] * rel[:, 0]) / np.where(line, n, 1.0)[which]
+        if not line.all():  # a closed piece: the distance to its end point
+            d = np.where(line[which], d, np.hypot(rel[:, 0], rel[:, 1]))
+        top = np.maximum.reduceat(d, first)
+        hits = np.flatnonzero(d == top[which])
+        far = idx[hits[np.searchsorted(hits, first)]]  # the first farthest point of each piece
+        split = top > eps
+        for o, k in zip(owner[split].tolist(), far[split].tolist(), strict=True):
+            keeps[o].add(k - int(base[o]))
+        owner = np.concatenate([owner[split], owner[split]])
+        lo, hi = np.concatenate([lo[split], far[split]]), np.concatenate([far[split], hi[split]])
+    return [sorted(k) for k in keeps]
 
 
 _CLASSES = [(-40, "R"), (25, "DR"), (70, "D"), (110, "DL"), (165, "L")]
