@@ -70,7 +70,7 @@ def components(mask: np.ndarray) -> tuple[np.ndarray, list[tuple[slice, slice]]]
     import cv2
 
     src = np.ascontiguousarray(mask, dtype=np.uint8)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8, ltype=cv2.CV_32S)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8, ltype=_ltype(src))
     if n <= 1:
         return np.zeros(src.shape, np.int32), []
     flat = lab.ravel()
@@ -85,6 +85,25 @@ def components(mask: np.ndarray) -> tuple[np.ndarray, list[tuple[slice, slice]]]
         for x0, y0, ww, hh in zip(x, y, w, h, strict=True)
     ]
     return renumber[lab], boxes
+
+
+def labels(mask: np.ndarray, connectivity: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Connected components of a 2-D mask in OpenCV's numbering (0 off the mask), and the
+    number of pixels of each label: (H, W) labels, (count,) sizes. No boxes: OpenCV's
+    statistics cost several times its labelling."""
+    import cv2
+
+    src = np.ascontiguousarray(mask, dtype=np.uint8)
+    n, lab = cv2.connectedComponents(src, connectivity=connectivity, ltype=_ltype(src))
+    return lab, np.bincount(lab.ravel(), minlength=n)
+
+
+def _ltype(img: np.ndarray) -> int:
+    """16-bit labels where they hold every component the image can have (at most one in two
+    pixels, plus the background): OpenCV labels into them over twice as fast."""
+    import cv2
+
+    return cv2.CV_16U if img.size <= 2 * (2**16 - 2) else cv2.CV_32S
 
 
 def neighbour_count(mask: np.ndarray) -> np.ndarray:

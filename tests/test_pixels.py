@@ -33,6 +33,20 @@ def test_components_are_scipys_labels_and_boxes(mask):
 
 
 @settings(max_examples=150, deadline=None)
+@given(masks, st.sampled_from([4, 8]))
+def test_labels_are_scipys_components_with_their_sizes(mask, connectivity):
+    from scipy.ndimage import generate_binary_structure, label
+
+    want, n = label(mask, structure=generate_binary_structure(2, 1 if connectivity == 4 else 2))
+    lab, size = pixels.labels(mask, connectivity)
+    assert len(size) == n + 1 and size[0] == (~mask).sum()
+    assert np.array_equal(lab == 0, ~mask)
+    pairs = set(zip(lab[mask].tolist(), want[mask].tolist(), strict=True))  # a bijection
+    assert len(pairs) == n == len({a for a, _ in pairs}) == len({b for _, b in pairs})
+    assert all(size[a] == (want == b).sum() for a, b in pairs)
+
+
+@settings(max_examples=150, deadline=None)
 @given(masks)
 def test_neighbour_count_is_the_convolution(mask):
     from scipy.ndimage import convolve

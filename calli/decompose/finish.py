@@ -124,11 +124,13 @@ def missing_ink(
     (H, W) bool."""
     import cv2
 
+    from calli.pixels import labels
+
     drawn = strokes_mask(strokes, mask.shape) if strokes.strokes else np.zeros_like(mask)
     missing = (mask & ~drawn).astype(np.uint8)
     core = cv2.morphologyEx(missing, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    _, lab, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
-    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_px)
+    lab, size = labels(core, 8)
+    big = np.flatnonzero(size >= min_px)
     big = big[big > 0]
     if len(big) == 0:
         return np.zeros_like(mask)

@@ -71,14 +71,12 @@ def clean_mask(mask: np.ndarray) -> np.ndarray:
 
 def _drop_small(m: np.ndarray, max_px: int, connectivity: int) -> np.ndarray:
     """``m`` without its connected components of at most ``max_px`` pixels."""
-    import cv2
+    from calli.pixels import labels
 
-    _, lab, stats, _ = cv2.connectedComponentsWithStats(
-        m.astype(np.uint8), connectivity=connectivity
-    )
-    small = stats[:, cv2.CC_STAT_AREA] <= max_px
+    lab, size = labels(m, connectivity)
+    small = size <= max_px
     small[0] = False  # label 0 is what m is not
-    return m & ~small[lab]
+    return m & ~small[lab] if small.any() else m
 
 
 def pixel_graph(skel: np.ndarray) -> _Graph:
