@@ -72,12 +72,27 @@ def direction(
 
 def douglas_peucker(pts: np.ndarray, eps: float) -> list[int]:
     """Douglas–Peucker vertex indices (first and last included)."""
-    return douglas_peucker_many([pts], eps)[0]
+    keep = {0, len(pts) - 1}
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, b = pts[i], pts[j]
+        ab = b - a
+        n = np.hypot(*ab)
+        rel = pts[i + 1 : j] - a
+        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / n if n > 1e-9 else np.hypot(*rel.T)
+        k = int(np.argmax(d))
+        if d[k] > eps:
+            keep.add(i + 1 + k)
+            stack += [(i, i + 1 + k), (i + 1 + k, j)]
+    return sorted(keep)
 
 
 def douglas_peucker_many(polys: Sequence[np.ndarray], eps: float) -> list[list[int]]:
-    """:func:`douglas_peucker` of every polyline, the pieces of one depth of every polyline's
-    recursion at once: each piece splits at the interior point farthest from its chord (the
+    """:func:`douglas_peucker` of every polyline (faster for many; for one, slower), the pieces
+    of one depth of every polyline's recursion at once: each piece splits at the interior point farthest from its chord (the
     first of equals) while that point lies farther than ``eps``."""
     keeps = [{0, len(p) - 1} for p in polys]
     live = [k for k, p in enumerate(polys) if len(p) > 2]
