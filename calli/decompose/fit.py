@@ -178,10 +178,11 @@ def reach_pairs(
     live = xhi >= xlo
     cnt = np.where(live, xhi - xlo + 1, 0).astype(np.int32)  # (R,) pixels per row
     m = int(cnt.sum())
-    row = np.repeat(np.arange(cnt.size, dtype=np.int32), cnt)  # (M,) which (segment, row)
-    first = np.repeat(np.cumsum(cnt) - cnt, cnt)
-    x = np.repeat(np.where(live, xlo, 0).astype(np.int32), cnt) + (np.arange(m) - first)
-    return of[row], x.astype(np.int32), yy[row], np.bincount(of, cnt, n).astype(np.int64)
+    # pair k of a row starting at pair f of the list is pixel xlo + (k − f)
+    shift = np.where(live, xlo, 0).astype(np.int32) - (np.cumsum(cnt, dtype=np.int32) - cnt)
+    x = np.repeat(shift, cnt)
+    x += np.arange(m, dtype=np.int32)
+    return np.repeat(of, cnt), x, np.repeat(yy, cnt), np.bincount(of, cnt, n).astype(np.int64)
 
 
 def signed_distance(
@@ -267,11 +268,12 @@ def _band(pts: np.ndarray, rad: np.ndarray, mask: np.ndarray) -> _Band:
     flat = y * w + x
     solid = np.zeros(h * w, bool)
     solid[flat[sd > BAND_PX]] = True
-    keep = (np.abs(sd) <= BAND_PX) & ~solid[flat]
-    q = seg[keep] * SAMPLES + piece[keep]
+    kept = np.flatnonzero((np.abs(sd) <= BAND_PX) & ~solid[flat])
+    q = seg[kept] * SAMPLES + piece[kept]
     # stable, so pairs keep their order within a piece; 16-bit keys sort by radix
     order = np.argsort(q.astype(np.int16) if q.size and q.max() < 2**15 else q, kind="stable")
-    q, flat = q[order], flat[keep][order]
+    kept = kept[order]
+    q, flat = q[order], flat[kept]
     starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])[: len(q)]  # none for an empty band
     in_band = np.zeros(h * w, bool)
     in_band[flat] = True
@@ -282,8 +284,8 @@ def _band(pts: np.ndarray, rad: np.ndarray, mask: np.ndarray) -> _Band:
     ink = mask.reshape(-1)
     const = int((solid & ~ink).sum() + (ink & ~solid).sum() - ink[pix].sum())
     return _Band(
-        px=(x[keep][order] + 0.5).astype(pts.dtype),
-        py=(y[keep][order] + 0.5).astype(pts.dtype),
+        px=(x[kept] + 0.5).astype(pts.dtype),
+        py=(y[kept] + 0.5).astype(pts.dtype),
         pixel=pixel,
         target=ink[pix].astype(pts.dtype),
         piece=q[starts],
