@@ -150,3 +150,30 @@ def test_thin_diagonal_line_survives_cleaning():
     (st,) = decompose_skeleton(np.eye(64, dtype=bool))
     p0, p2 = ends(st)
     assert np.hypot(*(p2 - p0)) > 60
+
+
+def test_blobs_skip_only_components_that_cannot_be_dots(monkeypatch):
+    """The dot finder looks only at components whose spread allows a dot; looking at every
+    one gives the same dots and the same rest."""
+    from calli.decompose import skeleton
+    from calli.geometry import ink_distance
+
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        m = np.zeros((96, 96), np.uint8)
+        for _ in range(6):  # dots, bars and blobs of random sizes
+            x, y = (int(v) for v in rng.integers(8, 88, 2))
+            if rng.random() < 0.5:
+                cv2.circle(m, (x, y), int(rng.integers(1, 8)), 1, -1)
+            else:
+                w, h = (int(v) for v in rng.integers(2, 30, 2))
+                cv2.ellipse(m, (x, y), (w, h), float(rng.integers(0, 180)), 0, 360, 1, -1)
+        mask = m > 0
+        dt = ink_distance(mask)
+        fast = skeleton.blobs(mask, dt)
+        with monkeypatch.context() as mp:
+            mp.setattr(skeleton, "_maybe_round", lambda lab, n, r: list(range(1, n + 1)))
+            every = skeleton.blobs(mask, dt)
+        assert np.array_equal(fast[1], every[1])
+        assert len(fast[0]) == len(every[0])
+        assert all(np.array_equal(a, b) for a, b in zip(fast[0], every[0], strict=True))

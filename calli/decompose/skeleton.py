@@ -151,7 +151,8 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
 
     lab, boxes = components(m)
     polys, rest = [], m.copy()
-    for k, box in enumerate(boxes, start=1):
+    for k in _maybe_round(lab, len(boxes), float(dt.max()) if len(boxes) else 0.0):
+        box = boxes[k - 1]
         rr, cc = np.nonzero(lab[box] == k)  # the component's pixels, row by row, in its box
         rr, cc = rr + box[0].start, cc + box[1].start
         r_max = float(dt[rr, cc].max())
@@ -166,6 +167,23 @@ def blobs(m: np.ndarray, dt: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         polys.append(orient(np.array([centre - half * axis, centre + half * axis])))
         rest[rr, cc] = False
     return polys, rest
+
+
+def _maybe_round(lab: np.ndarray, n: int, r_cap: float) -> list[int]:
+    """The labels (1…n) that :func:`blobs` must look at: a component is long for certain when
+    its spread along x or y alone (its long axis spreads at least as far) passes the dot's
+    bound with the largest radius of the glyph, ``r_cap`` (0.1 % spared for rounding)."""
+    ys, xs = np.nonzero(lab)
+    k = lab[ys, xs]
+    cnt = np.bincount(k, minlength=n + 1)[1:].astype(float)
+    spread = np.zeros(n)
+    for v in (xs, ys):
+        v = v.astype(float)
+        mean = np.bincount(k, v, n + 1)[1:] / np.maximum(cnt, 1)
+        var = np.bincount(k, v * v, n + 1)[1:] / np.maximum(cnt, 1) - mean * mean
+        spread = np.maximum(spread, var * cnt / np.maximum(cnt - 1, 1))  # as np.cov divides
+    long = (cnt > 2) & (4.0 * np.sqrt(np.maximum(spread, 0)) > 1.001 * BLOB_ELONGATION * 2 * r_cap)
+    return (np.flatnonzero(~long) + 1).tolist()
 
 
 def skeleton_graph_of(mask: np.ndarray):
