@@ -268,13 +268,20 @@ def _stamps(strokes: Strokes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     # every stroke's samples at once, each stroke at its own step
     first = np.cumsum(n) - n
     widths = [a[f : f + k, 6] for f, k in zip(first, n, strict=True)]
-    step = np.repeat([max(1.0, 0.2 * float(np.median(w))) if len(w) else 1.0 for w in widths], n)
+    step = np.repeat([max(1.0, 0.2 * _median(w)) if len(w) else 1.0 for w in widths], n)
     xyw, seg = _sample_owned(a, step, opens)
     owner = np.repeat(np.arange(len(n)), n)[seg]
     cx = np.round((xyw[:, 0] - 0.5) * one).astype(np.int64)
     cy = np.round((xyw[:, 1] - 0.5) * one).astype(np.int64)
     rr = np.round(np.maximum(xyw[:, 2] / 2.0, 0.5) * one).astype(np.int64)
     return cx, cy, rr, owner
+
+
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a 1-D array, without its overhead (the same middle, the same mean)."""
+    s = np.sort(v)
+    k = len(s) // 2
+    return float(s[k]) if len(s) % 2 else float((s[k - 1] + s[k]) / 2.0)
 
 
 def _stamp(img: np.ndarray, cx, cy, rr) -> None:

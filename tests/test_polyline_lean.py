@@ -81,3 +81,24 @@ def test_lengths_and_resampling_equal_their_plain_forms(pts, step):
         n = np.hypot(*v)
         want = v / n if n > 1e-9 else np.array([1.0, 0.0])
         assert np.array_equal(direction(pts, 3.0, 0.8, 3.0), want)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.floats(0.0, 50.0), min_size=1, max_size=40))
+def test_stamp_median_is_numpys(values):
+    from calli.geometry import _median
+
+    v = np.array(values)
+    assert _median(v) == float(np.median(v))
+
+
+def test_map_stroke_is_the_affine_on_every_point():
+    from calli.decompose.preprocess import Affine, map_stroke
+    from calli.formats import Segment, Stroke
+
+    t = Affine(1.37, 3.25, -2.5)
+    st_ = Stroke((Segment((1.1, 2.2), (3.3, 4.4), (5.5, 6.6), 2.0, 3.0),))
+    got = map_stroke(st_, t).segments[0]
+    want = t.to_input([(1.1, 2.2), (3.3, 4.4), (5.5, 6.6)])
+    assert (got.p0, got.p1, got.p2) == tuple(tuple(map(float, p)) for p in want)
+    assert (got.w0, got.w1) == (2.0 * 1.37, 3.0 * 1.37)

@@ -65,7 +65,9 @@ def direction(
         np.cumsum(piece, out=arc[1:])
         total = float(piece.sum())
     near, far = min(near_k * r, 0.3 * total), min(far_k * r + 3.0, total)
-    v = point_at(pts, far, arc) - point_at(pts, near, arc)
+    at = np.minimum([far, near], arc[-1])  # point_at at both, in one interpolation per axis
+    x, y = np.interp(at, arc, pts[:, 0]), np.interp(at, arc, pts[:, 1])
+    v = np.array([x[0] - x[1], y[0] - y[1]])
     n = np.hypot(*v)
     return v / n if n > 1e-9 else np.array([1.0, 0.0])
 
@@ -92,8 +94,8 @@ def douglas_peucker(pts: np.ndarray, eps: float) -> list[int]:
 
 def douglas_peucker_many(polys: Sequence[np.ndarray], eps: float) -> list[list[int]]:
     """:func:`douglas_peucker` of every polyline (faster for many; for one, slower), the pieces
-    of one depth of every polyline's recursion at once: each piece splits at the interior point farthest from its chord (the
-    first of equals) while that point lies farther than ``eps``."""
+    of one depth of every polyline's recursion at once: each piece splits at the interior point
+    farthest from its chord (the first of equals) while that point lies farther than ``eps``."""
     keeps = [{0, len(p) - 1} for p in polys]
     live = [k for k, p in enumerate(polys) if len(p) > 2]
     if live:

@@ -158,19 +158,18 @@ def prepare(image: np.ndarray, size: int = WORK_SIZE, margin: float = MARGIN) ->
 
 
 def map_stroke(stroke: Stroke, transform: Affine) -> Stroke:
-    segs = []
-    for sg in stroke.segments:
-        p = transform.to_input([sg.p0, sg.p1, sg.p2])
-        segs.append(
-            Segment(
-                (float(p[0, 0]), float(p[0, 1])),
-                (float(p[1, 0]), float(p[1, 1])),
-                (float(p[2, 0]), float(p[2, 1])),
-                float(sg.w0 * transform.scale),
-                float(sg.w1 * transform.scale),
-            )
+    """:meth:`Affine.to_input` of every point, in plain floats (the same products and sums)."""
+    k, dx, dy = float(transform.scale), float(transform.dx), float(transform.dy)
+
+    def at(p) -> tuple[float, float]:
+        return (float(p[0]) * k + dx, float(p[1]) * k + dy)
+
+    return Stroke(
+        tuple(
+            Segment(at(sg.p0), at(sg.p1), at(sg.p2), float(sg.w0) * k, float(sg.w1) * k)
+            for sg in stroke.segments
         )
-    return Stroke(tuple(segs))
+    )
 
 
 def map_strokes_back(strokes: Strokes, transform: Affine, canvas: Canvas) -> Strokes:

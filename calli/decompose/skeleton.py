@@ -117,7 +117,7 @@ def split_by_grammar(pts: np.ndarray, eps: float, min_piece: float) -> list[np.n
         na, nb = np.hypot(*a), np.hypot(*b)
         if na < 1e-9 or nb < 1e-9:
             continue
-        turn = math.degrees(math.acos(float(np.clip(a @ b / (na * nb), -1, 1))))
+        turn = math.degrees(math.acos(min(max(float(a @ b / (na * nb)), -1.0), 1.0)))
         if turn < CORNER_DEG:
             continue
         head, tail = arc[vs[k]] - arc[cuts[-1]], arc[-1] - arc[vs[k]]

@@ -100,9 +100,12 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
     ):
         members[k - 1].append(f)
         node[f] = k - 1
-    for pix in members:
-        rc = np.array([divmod(f, w) for f in pix], float)
-        g.centre.append(np.array([rc[:, 1].mean() - 1, rc[:, 0].mean() - 1]))
+    for pix in members:  # the cluster's mean pixel (exact sums of ints, as the mean's)
+        g.centre.append(
+            np.array(
+                [sum(f % w for f in pix) / len(pix) - 1, sum(f // w for f in pix) / len(pix) - 1]
+            )
+        )
         g.junction.append(True)
     flat_nb = nb.ravel()
     for f in np.flatnonzero(sk.ravel() & (flat_nb <= 1)).tolist():
@@ -262,7 +265,7 @@ def pair_branches(g: _Graph, dt: np.ndarray, max_turn: float | None = MAX_TURN_D
         for i in range(len(hes)):
             for j in range(i + 1, len(hes)):
                 # Straight on: the two branches leave the node in opposite directions.
-                turn = math.degrees(math.acos(float(np.clip(-dirs[i] @ dirs[j], -1, 1))))
+                turn = math.degrees(math.acos(min(max(float(-dirs[i] @ dirs[j]), -1.0), 1.0)))
                 cands.append((turn, i, j))
         used: set[int] = set()
         for turn, i, j in sorted(cands):
