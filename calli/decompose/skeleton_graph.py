@@ -115,9 +115,15 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
         members.append([f])
         g.centre.append(np.array([f % w - 1.0, f // w - 1.0]))
         g.junction.append(False)
-    on = set(np.flatnonzero(sk).tolist())  # the skeleton's pixels
+    flat_on = np.flatnonzero(sk)
+    on = set(flat_on.tolist())  # the skeleton's pixels
     seen: set[int] = set()
     offs = [dr * w + dc for dr, dc in _OFFS]
+    # each skeleton pixel's 8 neighbours in the order of _OFFS, -1 where the skeleton is not
+    # (the image is padded, so no neighbour falls off it)
+    around = flat_on[:, None] + np.array(offs)[None, :]
+    around = np.where(sk.ravel()[around], around, -1)
+    nbrs = dict(zip(flat_on.tolist(), around.tolist(), strict=True))
     pixel_pairs: set[tuple[int, int]] = set()
     node_pairs: set[tuple[int, int]] = set()
 
@@ -131,8 +137,7 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
         path, prev, cur = [p, q], p, q
         while cur not in node:
             seen.add(cur)
-            nxt = [t for t in (cur + o for o in offs) if t in on and t != prev]
-            nxt = [t for t in nxt if t not in seen or t in node]
+            nxt = [t for t in nbrs[cur] if t >= 0 and t != prev and (t not in seen or t in node)]
             if not nxt:
                 break
             # Prefer a node pixel: it closes the edge where a staircase offers two ways on.
@@ -143,9 +148,8 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
 
     for n, pix in enumerate(members):
         for p in pix:
-            for o in offs:
-                q = p + o
-                if q not in on or node.get(q) == n:
+            for q in nbrs[p]:
+                if q < 0 or node.get(q) == n:
                     continue
                 if q in node:
                     key = (min(p, q), max(p, q))
@@ -160,7 +164,7 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
         if f in seen:
             continue
         a = add_node(f)
-        q = next(f + o for o in offs if f + o in on)
+        q = next(t for t in nbrs[f] if t >= 0)
         seen.add(f)
         walk(a, f, q)
     return g
