@@ -43,6 +43,7 @@ Coordinates are the mask's continuous px: pixel (i, j) has its centre at (j + 0.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -296,14 +297,15 @@ def _band(pts: np.ndarray, rad: np.ndarray, mask: np.ndarray) -> _Band:
 
 
 def _loss_grad(
-    pts: np.ndarray, rad: np.ndarray, band: _Band, size: int
+    pts: np.ndarray, rad: np.ndarray, band: _Band, size: int, want_loss: bool = True
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """The picture term of the loss, Σ(union − glyph)² / size, and its gradient with respect to
     the samples' points and radii: (N·S, 2), (N·S,).
 
     ``union`` is 1 − ∏(1 − cov) over a pixel's pairs, ``cov`` the sigmoid of the signed
     distance to the pair's piece over ``SIGMA_PX``; solid pixels are 1 and match the glyph's
-    ink or not whatever the strokes do (a constant), pixels outside the band are 0.
+    ink or not whatever the strokes do (a constant), pixels outside the band are 0. Without
+    ``want_loss`` the loss comes back as NaN (the fit's steps need only the gradient).
     """
     q, cnt = band.piece, band.counts
     if not len(q):  # no stroke edge near the image: nothing to move
@@ -347,7 +349,7 @@ def _loss_grad(
     one_minus_c = np.subtract(1, c, out=c)
     free = np.exp(np.bincount(band.pixel, np.log(one_minus_c))).astype(pts.dtype)  # ∏(1 − c)
     err = 1 - free - band.target
-    loss = float((err * err).sum()) + band.const
+    loss = float((err * err).sum()) + band.const if want_loss else math.nan
     # d loss / d c = 2·err · ∏_{other pairs}(1 − c) = 2·err·free / (1 − c); 0 where capped
     g_sd = (err * free)[band.pixel]  # g_sd = (2/size)·that / (1 − c) · cov·(1 − cov) / σ
     g_sd *= 2 / size
@@ -420,12 +422,13 @@ def objective(
     band: _Band,
     size: int,
     start: tuple[np.ndarray, np.ndarray],
+    want_loss: bool = True,
 ) -> tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The fit's loss and its gradient with respect to knots (K, 2), radii (K,) and control
     points (N, 2): the picture term plus ``PULL`` × the mean squared move from ``start``
-    (knots, control points)."""
+    (knots, control points); without ``want_loss``, NaN for the loss."""
     pts, rad = sample_segments(knots, ctrl, radii, a)
-    loss, g_pts, g_rad = _loss_grad(pts, rad, band, size)
+    loss, g_pts, g_rad = _loss_grad(pts, rad, band, size, want_loss)
     g_pts = g_pts.reshape(-1, SAMPLES, 2)  # (N, S, 2)
     g_rad = g_rad.reshape(-1, SAMPLES)
     b = a + 1  # a segment's knots: a and b are each without repeats, so indexing adds
@@ -437,7 +440,8 @@ def objective(
     g_radii[a] = (g_rad * (1 - _T)).sum(1) * (radii[a] >= 0.5)
     g_radii[b] += (g_rad * _T).sum(1) * (radii[b] >= 0.5)
     k0, c0 = start
-    loss += PULL * (float(((knots - k0) ** 2).mean()) + float(((ctrl - c0) ** 2).mean()))
+    if want_loss:
+        loss += PULL * (float(((knots - k0) ** 2).mean()) + float(((ctrl - c0) ** 2).mean()))
     g_knots += PULL * 2 * (knots - k0) / knots.size
     g_ctrl += PULL * 2 * (ctrl - c0) / ctrl.size
     return loss, (g_knots, g_radii, g_ctrl)
@@ -473,7 +477,7 @@ def fit_strokes(strokes: Strokes, mask: np.ndarray, iters: int = ITERS) -> Strok
     for it in range(iters):
         if it % ITERS == 0:  # once in the default 8 steps; a longer fit finds it again
             band = _band(*sample_segments(kk, cc, rr, a), mask)
-        _, grads = objective(kk, cc, rr, a, band, mask.size, start)
+        _, grads = objective(kk, cc, rr, a, band, mask.size, start, want_loss=False)
         lr = LR_PX + (LR_END - LR_PX) * it / max(iters - 1, 1)
         _adam_step(params, grads, moments, it + 1, lr)
     rn = np.maximum(rr, 0.5)
