@@ -49,8 +49,35 @@ def _thinning():
     return getattr(module, "_fast_skeletonize", None)
 
 
+def window(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """The rows and columns that hold the mask's set pixels, widened by ``margin`` on each side
+    (within the image); None for an empty mask. Operations that look only at a pixel's
+    neighbours within ``margin`` give the same result on this window, pasted back, as on the
+    whole image, for less work: a glyph fills about seven tenths of its canvas."""
+    mask = np.asarray(mask, bool)
+    rows = np.flatnonzero(mask.any(axis=1))
+    if not len(rows):
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    h, w = mask.shape
+    return (
+        slice(max(int(rows[0]) - margin, 0), min(int(rows[-1]) + margin + 1, h)),
+        slice(max(int(cols[0]) - margin, 0), min(int(cols[-1]) + margin + 1, w)),
+    )
+
+
 def skeletonize(mask: np.ndarray) -> np.ndarray:
-    """``skimage.morphology.skeletonize`` of a 2-D mask (bool, the same pixels)."""
+    """``skimage.morphology.skeletonize`` of a 2-D mask (bool, the same pixels). Thinning
+    looks at 3×3 neighbourhoods, so it runs on the ink's :func:`window` with a 1-px margin."""
+    mask = np.asarray(mask, bool)
+    win = window(mask, 1)
+    out = np.zeros(mask.shape, bool)
+    if win is not None:
+        out[win] = _skeletonize(mask[win])
+    return out
+
+
+def _skeletonize(mask: np.ndarray) -> np.ndarray:
     thin = None if _FAILED else _thinning()
     if thin is not None:
         try:
@@ -69,10 +96,12 @@ def components(mask: np.ndarray) -> tuple[np.ndarray, list[tuple[slice, slice]]]
     give them."""
     import cv2
 
-    src = np.ascontiguousarray(mask, dtype=np.uint8)
+    full = np.asarray(mask, bool)
+    win = window(full, 0)  # components lie inside the ink's window, in the same raster order
+    if win is None:
+        return np.zeros(full.shape, np.int32), []
+    src = np.ascontiguousarray(full[win], dtype=np.uint8)
     n, lab, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8, ltype=_ltype(src))
-    if n <= 1:
-        return np.zeros(src.shape, np.int32), []
     flat = lab.ravel()
     on = np.flatnonzero(flat)
     found, at = np.unique(flat[on], return_index=True)  # each label's first pixel: on[at]
@@ -80,11 +109,14 @@ def components(mask: np.ndarray) -> tuple[np.ndarray, list[tuple[slice, slice]]]
     renumber = np.zeros(n, np.int32)
     renumber[order] = np.arange(1, len(order) + 1, dtype=np.int32)
     x, y, w, h = (stats[order, k] for k in range(4))
+    r0, c0 = win[0].start, win[1].start
     boxes = [
-        (slice(int(y0), int(y0 + hh)), slice(int(x0), int(x0 + ww)))
+        (slice(int(y0) + r0, int(y0 + hh) + r0), slice(int(x0) + c0, int(x0 + ww) + c0))
         for x0, y0, ww, hh in zip(x, y, w, h, strict=True)
     ]
-    return renumber[lab], boxes
+    out = np.zeros(full.shape, np.int32)
+    out[win] = renumber[lab]
+    return out, boxes
 
 
 def labels(mask: np.ndarray, connectivity: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -107,15 +139,21 @@ def _ltype(img: np.ndarray) -> int:
 
 
 def neighbour_count(mask: np.ndarray) -> np.ndarray:
-    """For every pixel, how many of its 8 neighbours are set (uint8; off the image counts 0)."""
-    m = np.pad(np.asarray(mask, bool), 1).astype(np.uint8)
+    """For every pixel, how many of its 8 neighbours are set (uint8; off the image counts 0):
+    0 beyond a pixel of the set ones' :func:`window`, so only that window is counted."""
+    mask = np.asarray(mask, bool)
+    full = np.zeros(mask.shape, np.uint8)
+    win = window(mask, 1)
+    if win is None:
+        return full
+    m = np.pad(mask[win], 1).astype(np.uint8)
     h, w = m.shape[0] - 2, m.shape[1] - 2
-    out = np.zeros((h, w), np.uint8)
+    out = full[win]  # a view: the counts go straight into the whole image
     for dr in (0, 1, 2):
         for dc in (0, 1, 2):
             if dr != 1 or dc != 1:
                 out += m[dr : dr + h, dc : dc + w]
-    return out
+    return full
 
 
 def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -109,3 +109,31 @@ def test_the_decompose_path_imports_no_scipy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+#: A small random mask placed somewhere on a larger empty canvas: the ink's window is a part.
+placed = st.tuples(masks, st.integers(0, 6), st.integers(0, 6), st.integers(0, 6), st.integers(0, 6))
+
+
+@settings(max_examples=150, deadline=None)
+@given(placed)
+def test_windowed_primitives_equal_the_whole_image_ones(case):
+    from scipy.ndimage import convolve, find_objects, label
+    from skimage.morphology import skeletonize
+
+    small, top, left, bottom, right = case
+    mask = np.pad(small, ((top, bottom), (left, right)))
+    want, _ = label(mask, structure=np.ones((3, 3)))
+    lab, boxes = pixels.components(mask)
+    assert np.array_equal(lab, want) and boxes == find_objects(want)
+    ring = np.ones((3, 3), np.uint8)
+    ring[1, 1] = 0
+    count = convolve(mask.astype(np.uint8), ring, mode="constant")
+    assert np.array_equal(pixels.neighbour_count(mask), count)
+    assert np.array_equal(pixels.skeletonize(mask), skeletonize(mask))
+    win = pixels.window(mask, 1)
+    assert (win is None) == (not mask.any())
+    if win is not None:
+        outside = np.ones(mask.shape, bool)
+        outside[win] = False
+        assert not (mask & outside).any()

@@ -5,6 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from calli.decompose.methods import make
 from calli.decompose.order import order_strokes
@@ -177,3 +180,16 @@ def test_blobs_skip_only_components_that_cannot_be_dots(monkeypatch):
         assert np.array_equal(fast[1], every[1])
         assert len(fast[0]) == len(every[0])
         assert all(np.array_equal(a, b) for a, b in zip(fast[0], every[0], strict=True))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    arrays(bool, st.tuples(st.integers(3, 40), st.integers(3, 40))),
+    st.tuples(*[st.integers(0, 4)] * 4),
+)
+def test_clean_mask_on_the_window_equals_cleaning_the_whole_image(small, pad):
+    from calli.decompose import skeleton_graph
+
+    top, bottom, left, right = pad
+    mask = np.pad(small, ((top, bottom), (left, right)))
+    assert np.array_equal(skeleton_graph.clean_mask(mask), skeleton_graph._clean(mask))

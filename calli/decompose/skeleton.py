@@ -189,12 +189,14 @@ def _maybe_round(lab: np.ndarray, n: int, r_cap: float) -> list[int]:
 def skeleton_graph_of(mask: np.ndarray):
     """Steps 1–3 of the module: the cleaned mask, its distance transform, the dots' strokes, the
     skeleton and its pruned pixel graph; None when nothing is left of the ink."""
-    from calli.pixels import skeletonize
+    from calli.pixels import skeletonize, window
 
     m = clean_mask(mask)
-    if not m.any():
+    win = window(m, 1)  # the distance to the background never looks past the ink's 1-px ring
+    if win is None:
         return None
-    dt = ink_distance(m)
+    dt = np.zeros(m.shape)
+    dt[win] = ink_distance(m[win])
     polys, m_rest = blobs(m, dt)
     skel = skeletonize(m_rest)
     g = pixel_graph(skel)

@@ -59,10 +59,30 @@ class _Graph:
 
 def clean_mask(mask: np.ndarray) -> np.ndarray:
     """Fill pin holes, smooth the edge, drop specks; a thin drawing (the 3×3 median would
-    erase over a tenth of it) keeps its edge as it is."""
+    erase over a tenth of it) keeps its edge as it is.
+
+    Each step looks at most a pixel past the ink, so it runs on the ink's window with a 1-px
+    ring of background: the same pixels, when that ring lies inside the image (the ring then
+    joins the background around it into one piece too large to be a hole, as the whole image's
+    outer background is). A glyph touching the image's edge is cleaned whole."""
+    from calli.pixels import window
+
+    mask = np.asarray(mask, bool)
+    win = window(mask, 1)
+    if win is None:
+        return mask.copy()
+    (r, c), (h, w) = (win[0], win[1]), mask.shape
+    if r.start == 0 or c.start == 0 or r.stop == h or c.stop == w:
+        return _clean(mask)
+    out = np.zeros(mask.shape, bool)
+    out[win] = _clean(mask[win])
+    return out
+
+
+def _clean(mask: np.ndarray) -> np.ndarray:
     import cv2
 
-    m = ~_drop_small(~np.asarray(mask, bool), MIN_SPECK_PX, 4)  # holes: 4-connected background
+    m = ~_drop_small(~mask, MIN_SPECK_PX, 4)  # holes: 4-connected background
     smooth = cv2.medianBlur(m.astype(np.uint8) * 255, 3) > 0
     if smooth.sum() >= 0.9 * m.sum():
         m = smooth
