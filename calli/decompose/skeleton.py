@@ -51,6 +51,7 @@ from calli.decompose.polyline import (
     cumulative_length,
     direction_class,
     douglas_peucker,
+    douglas_peucker_many,
     extend_to_edge,
     fit_polylines,
     orient,
@@ -83,13 +84,16 @@ _ALLOWED = {
 }
 
 
-def corners(pts: np.ndarray, eps: float, min_piece: float) -> list[int]:
+def corners(
+    pts: np.ndarray, eps: float, min_piece: float, vs: list[int] | None = None
+) -> list[int]:
     """Douglas–Peucker vertices, with interior pieces shorter than ``min_piece`` collapsed.
 
     A thick corner's skeleton cuts it with a short diagonal; collapsing that piece into one
-    vertex at its middle gives back the corner.
+    vertex at its middle gives back the corner. ``vs``: the Douglas–Peucker vertices, when the
+    caller has them.
     """
-    vs = douglas_peucker(pts, eps)
+    vs = douglas_peucker(pts, eps) if vs is None else vs
     arc = cumulative_length(pts)
     while len(vs) > 3:
         lens = np.diff(arc[vs])
@@ -102,14 +106,17 @@ def corners(pts: np.ndarray, eps: float, min_piece: float) -> list[int]:
     return vs
 
 
-def split_by_grammar(pts: np.ndarray, eps: float, min_piece: float) -> list[np.ndarray]:
+def split_by_grammar(
+    pts: np.ndarray, eps: float, min_piece: float, vs: list[int] | None = None
+) -> list[np.ndarray]:
     """Cut an oriented polyline at corners no single hanzi stroke turns through.
 
-    A short first or last piece (a brush head, a hook) never causes a cut.
+    A short first or last piece (a brush head, a hook) never causes a cut. ``vs``: its
+    Douglas–Peucker vertices, when the caller has them.
     """
     if len(pts) < 3:
         return [pts]
-    vs = corners(pts, eps, min_piece)
+    vs = corners(pts, eps, min_piece, vs)
     arc = cumulative_length(pts)
     cuts = [0]
     for k in range(1, len(vs) - 1):
@@ -221,14 +228,20 @@ def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stro
     link = pair(g, dt)
     r_med = float(np.median(dt[skel])) if skel.any() else 1.0
     eps, min_piece = max(2.0, 0.5 * r_med), max(8.0, 2.0 * r_med)
+    lines = []
     for pts, closed in chains(g, link):
         if closed:
             pts = open_ring(pts)
         elif len(pts) > 1:
             r0, r1 = radius_at(dt, pts[0]), radius_at(dt, pts[-1])
             pts = extend_to_edge(extend_to_edge(pts, m, True, r0), m, False, r1)
-        for piece in split(pts if closed else orient(pts), eps, min_piece):
-            polys.append(orient(piece))
+        lines.append(pts if closed else orient(pts))
+    if split is split_by_grammar:  # the rules: every chain's Douglas–Peucker in one pass
+        for pts, vs in zip(lines, douglas_peucker_many(lines, eps), strict=True):
+            polys.extend(orient(piece) for piece in split_by_grammar(pts, eps, min_piece, vs))
+    else:
+        for pts in lines:
+            polys.extend(orient(piece) for piece in split(pts, eps, min_piece))
     for n in g.lone:  # a lone skeleton pixel: a dot
         c = g.centre[n]
         r = radius_at(dt, c)
