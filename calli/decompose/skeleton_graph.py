@@ -161,7 +161,10 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
             if not nxt:
                 break
             # Prefer a node pixel: it closes the edge where a staircase offers two ways on.
-            prev, cur = cur, next((t for t in nxt if t in node), nxt[0])
+            prev, cur = (
+                cur,
+                nxt[0] if len(nxt) == 1 else next((t for t in nxt if t in node), nxt[0]),
+            )
             path.append(cur)
         end = node[cur] if cur in node else add_node(cur)
         g.edges.append(_Edge(n, end, _xy(path, w, g, n, end)))
@@ -191,7 +194,8 @@ def pixel_graph(skel: np.ndarray) -> _Graph:
 
 
 def _xy(path: list[int], w: int, g: _Graph, u: int, v: int) -> np.ndarray:
-    pts = np.array([(f % w - 1.0, f // w - 1.0) for f in path])
+    flat = np.array(path)
+    pts = np.stack([flat % w - 1.0, flat // w - 1.0], axis=1)
     if g.junction[u]:
         pts[0] = g.centre[u]
     if g.junction[v]:
