@@ -229,35 +229,41 @@ def _turn(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(-a @ b, -1, 1))))
 
 
-def drop_spurs(g, dt, w, spur_p: float = SPUR_P) -> dict[tuple[float, float], np.ndarray]:
+def drop_spurs(
+    g, dt, w, spur_p: float = SPUR_P, table: list | None = None
+) -> dict[tuple[float, float], np.ndarray]:
     """Kill the junction branches the spur model calls overshoots (p > ``spur_p``), at most
     all but two of a junction's branches, surest first (none for weights with no spur model).
+    ``table``: the graph's :func:`~calli.decompose.learned_seg_rows.junction_table`, when the
+    caller has it.
 
     The dropped spurs' ink is not lost: they are returned, {node point: the longest dropped
     spur's points from the node to its tip}, for the stroke through the node to draw
     (:func:`splice`), so a 竖提's heel or a 横折's shoulder is drawn with the spur's own widths.
     """
-    from calli.decompose.polyline import path_length
+    from calli.decompose import learned_seg_rows as rows
 
     if "spur.w0" not in w and "m0.spur.w0" not in w:
         return {}
-    cands = spur_candidates(g, dt)
-    if not cands:
-        return {}
-    p = 1.0 / (1.0 + np.exp(-logit(np.array([x for _, x in cands]), w, "spur")))
+    table = rows.junction_table(g, dt) if table is None else table
     deg = g.degrees()
-    spurs: dict[int, np.ndarray] = {}  # node → the longest dropped spur's points, from the node
+    hes, x = rows.spur_rows(table, dt, deg, SPUR_MAX_K)
+    if not hes:
+        return {}
+    p = 1.0 / (1.0 + np.exp(-logit(np.array(x), w, "spur")))
+    length = {he: J.lens[i] for J in table for i, he in enumerate(J.hes)}
+    line = {he: J.lines[i] for J in table for i, he in enumerate(J.hes)}
+    spurs: dict[int, tuple[np.ndarray, float]] = {}  # node → the longest dropped spur
     for k in np.argsort(-p):
-        e = g.edges[cands[k][0][0]]
-        node = e.u if cands[k][0][1] == 0 else e.v
+        e = g.edges[hes[k][0]]
+        node = e.u if hes[k][1] == 0 else e.v
         if p[k] > spur_p and deg[node] > 2:
             e.alive = False
             deg[e.u] -= 1
             deg[e.v] -= 1
-            pts = away_points(g, cands[k][0])
-            if node not in spurs or path_length(pts) > path_length(spurs[node]):
-                spurs[node] = pts
-    return {tuple(g.centre[node].tolist()): pts for node, pts in spurs.items()}
+            if node not in spurs or length[hes[k]] > spurs[node][1]:
+                spurs[node] = (line[hes[k]], length[hes[k]])
+    return {tuple(g.centre[node].tolist()): pts for node, (pts, _) in spurs.items()}
 
 
 def splice(pieces: list[np.ndarray], detours: dict) -> list[np.ndarray]:
@@ -308,10 +314,16 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
 def logit(x: np.ndarray, w: dict[str, np.ndarray], kind: str) -> np.ndarray:
     """The ``kind`` model's logits (spur, junction, corner); for an ensemble (seg-v3: arrays
     ``m0.…``, ``m1.…``, one set per member), the mean of its members' logits."""
+    return scorer(w, kind)(x)
+
+
+def scorer(w: dict[str, np.ndarray], kind: str):
+    """:func:`logit` as a function of the rows, the ensemble's members looked up once."""
     members = sorted({k.split(".")[0] for k in w if k.startswith("m") and k[1].isdigit()})
     if not members:
-        return mlp(x, w, f"{kind}.")
-    return np.mean([mlp(x, w, f"{m}.{kind}.") for m in members], axis=0)
+        return lambda x: mlp(x, w, f"{kind}.")
+    prefixes = [f"{m}.{kind}." for m in members]
+    return lambda x: np.mean([mlp(x, w, p) for p in prefixes], axis=0)
 
 
 def _ahead(p: np.ndarray, i: int, spur: np.ndarray) -> float:
@@ -324,31 +336,42 @@ def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | 
     """A ``pair(g, dt)`` for :func:`decompose_skeleton`: drop the spurs, then at each junction
     the most likely pairing under the model, the rules' pairs favoured by ``sure`` (log-odds).
     ``detours``, when given, receives the dropped spurs that the split hook splices in."""
+    from calli.decompose import learned_seg_rows as rows
+    from calli.decompose.skeleton_graph import MAX_TURN_DEG
 
-    from calli.decompose.polyline import path_length
+    junction = scorer(w, "junction")
 
     def pair(g, dt) -> dict:
-        dropped = drop_spurs(g, dt, w, spur_p)
+        table = rows.junction_table(g, dt)
+        dropped = drop_spurs(g, dt, w, spur_p, table)
         if detours is not None:
             detours.clear()
             detours.update(dropped)
         link: dict = {}
-        for _n, hes in enumerate(g.half_edges()):
+        for hes in g.half_edges():
             if len(hes) == 2:
                 link[hes[0]], link[hes[1]] = hes[1], hes[0]
-        js = junctions(g, dt)
-        for node, hes, dirs, r, rule in js:
-            cand = [(i, j) for i in range(len(hes)) for j in range(i + 1, len(hes))]
-            x = np.array(
-                [junction_features(g, dt, node, hes, dirs, r, rule, i, j) for i, j in cand]
-            )
-            p = logit(x, w, "junction")
+        deg = g.degrees()
+        js = [J for J in (J.alive(g) for J in table) if J is not None]
+        # every junction's candidates in one call of the model
+        cands, x, rules = [], [], []
+        for J in js:
+            rule = rows.rule_pairs(J, MAX_TURN_DEG)
+            cand, xs = rows.junction_rows(J, deg, rule)
+            cands.append(cand)
+            x += xs
+            rules.append(rule)
+        p = junction(np.array(x)) if x else np.zeros(0)
+        at = 0
+        for J, cand, rule in zip(js, cands, rules, strict=True):
+            hes, dirs = J.hes, J.dirs
             # The rules' pairs are favoured by ``sure``, the others held back by as much: a
             # pair goes against the rules only where the model is that sure.
             gain = {
-                (i, j): s + (sure if rule.get(hes[i]) == hes[j] else -sure)
-                for s, (i, j) in zip(p, cand, strict=True)
+                (i, j): float(s) + (sure if rule.get(i) == j else -sure)
+                for s, (i, j) in zip(p[at : at + len(cand)], cand, strict=True)
             }
+            at += len(cand)
             used: set[int] = set()
             for i, j in best_matching(len(hes), gain):
                 used |= {i, j}
@@ -356,7 +379,7 @@ def learned_pair(w, sure: float = SURE, spur_p: float = SPUR_P, detours: dict | 
             # A branch shorter than STUB_K radii is no stroke of its own: it continues into
             # the free branch it turns least into, whatever the model said.
             for i in range(len(hes)):
-                if i in used or path_length(away_points(g, hes[i])) >= STUB_K * r:
+                if i in used or J.lens[i] >= STUB_K * J.r:
                     continue
                 free = [j for j in range(len(hes)) if j != i and j not in used]
                 if free:
@@ -400,20 +423,20 @@ def learned_split(w, sure: float = CORNER_SURE, detours: dict | None = None):
     says (the rules' cuts favoured by ``sure``), then :func:`splice` in the ``detours``."""
     import itertools
 
+    from calli.decompose.learned_seg_rows import corner_rows
+
+    corner = scorer(w, "corner")
+
     def split(pts, eps, min_piece):
         return splice(cut(pts, eps, min_piece), detours or {})
 
     def cut(pts, eps, min_piece):
         if len(pts) < 3:
             return [pts]
-        vs, arc, rule_cuts, r_med = corner_candidates(pts, eps, min_piece)
+        vs, x, rule = corner_rows(pts, eps, min_piece)
         if len(vs) < 3:
             return [pts]
-        x = np.array(
-            [corner_features(pts, vs, k, arc, rule_cuts, r_med) for k in range(1, len(vs) - 1)]
-        )
-        p = logit(x, w, "corner")
-        rule = [vs[k + 1] in rule_cuts for k in range(len(p))]
+        p = corner(x)
         keep = [(s > -sure) if r else (s > sure) for s, r in zip(p, rule, strict=True)]
         cuts = [0] + [vs[k + 1] for k, c in enumerate(keep) if c] + [len(pts) - 1]
         return [pts[i : j + 1] for i, j in itertools.pairwise(cuts) if j > i]
