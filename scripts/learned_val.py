@@ -29,6 +29,10 @@ def main() -> None:
     ap.add_argument("--font", choices=("kaiti", "ukai"), default="kaiti")
     ap.add_argument("--seg-weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("--corner-sure", type=float, default=None, help="seg-v2: 1")
+    ap.add_argument(
+        "--fit-pieces", type=float, default=None, help="fit corners as piece ends (degrees)"
+    )
+    ap.add_argument("--fit-pieces-eps", type=float, default=None, help="their DP tolerance, px")
     ap.add_argument("specs", nargs="+")
     a = ap.parse_args()
     from calli.decompose import learned_seg
@@ -41,6 +45,15 @@ def main() -> None:
         learned_seg.decompose = lambda mask, path=None: decompose(
             mask, path, corner_sure=a.corner_sure
         )
+    if a.fit_pieces is not None:  # every fit below cuts strokes at corners this sharp
+        from calli.decompose import fit, learned_fit
+        from calli.decompose.learned_fit import fit_pieces
+
+        if a.fit_pieces_eps is not None:
+            learned_fit.EPS_PX = a.fit_pieces_eps
+
+        plain = fit.fit_strokes
+        fit.fit_strokes = lambda s, m, iters=fit.ITERS: fit_pieces(s, m, a.fit_pieces, plain)
     chars = selected_chars(a)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)
@@ -62,7 +75,7 @@ def main() -> None:
         ce = 100 * np.mean([r["count_exact"] for r in rows])
         ge = 100 * np.mean([r["glyph_exact"] for r in rows])
         census = [sum(r[k] for r in rows) for k in ("merged", "split", "missed", "extra", "swaps")]
-        shapes = f"{np.mean(cds):5.3f} {np.mean(ious):6.4f} {np.nanmean(taus):5.3f}"
+        shapes = f"{np.mean(cds):6.4f} {np.mean(ious):6.4f} {np.nanmean(taus):5.3f}"
         print(f"{spec:28s} {ce:10.1f}% {ge:10.1f}% {shapes} " + " ".join(f"{c:6d}" for c in census))
 
 

@@ -88,6 +88,31 @@ def main() -> None:
             picture(f"{a.pictures}/{ch}.png", res[ch][0], res[ch][1], a.specs, title)
     gain = np.array([res[ch][1][1][2][0] - res[ch][1][0][2][0] for ch in chars])
     print(f"\nA worse on {int((gain < -1e-4).sum())}, better on {int((gain > 1e-4).sum())} glyphs")
+    breakdown(res, chars)
+
+
+def breakdown(res, chars) -> None:
+    """A − B summed over the glyphs, by how A's stroke count compares with B's: CD, IoU, the ink
+    each leaves bare and draws outside the ink (px per glyph)."""
+    print("\nA − B by stroke count (summed over glyphs; px: mean per glyph of the group)")
+    head = f"{'glyphs':>6s} {'ΣΔCD':>8s} {'ΣΔIoU':>8s} {'Δbare px':>9s} {'Δspill px':>9s}"
+    print(f"{'A vs B':8s} {head}")
+    groups: dict[str, list] = {"fewer": [], "same": [], "more": []}
+    for ch in chars:
+        grey, ((pa, ma, sa), (pb, mb, sb), *_) = res[ch]
+        na, nb = len(pa.strokes), len(pb.strokes)
+        key = "fewer" if na < nb else "more" if na > nb else "same"
+        target = grey < 0.5
+        bare = int((target & ~ma).sum()) - int((target & ~mb).sum())
+        spill = int((ma & ~target).sum()) - int((mb & ~target).sum())
+        groups[key].append((sa[0] - sb[0], sa[1] - sb[1], bare, spill))
+    for key, rows in groups.items():
+        if rows:
+            r = np.array(rows, float)
+            print(
+                f"{key:8s} {len(rows):6d} {r[:, 0].sum():+8.3f} {r[:, 1].sum():+8.4f} "
+                f"{r[:, 2].mean():+9.1f} {r[:, 3].mean():+9.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -1,0 +1,79 @@
+"""The fit for strokes that turn corners: each straight run fitted as if a stroke of its own.
+
+The learned segmentation keeps a 横折, a 竖提 or a 竖弯钩 whole, where the rules cut it into
+pieces. :func:`calli.decompose.fit.fit_strokes` moves one knot and one width at a joint shared
+by the segments on both sides of it, so at a sharp corner (the heel of a 竖提: a wide 竖 turning
+into a thin 提) the fitted stroke compromises and leaves the corner's outside bare, where the
+rules' two pieces, each with its own end, cover it. :func:`fit_pieces` cuts each stroke at its
+sharp joints, fits the pieces together as strokes of their own, and joins them back in order
+(a straight bridge where the fitted ends moved apart), so the count and order stay.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+from calli.formats import Stroke, Strokes
+
+#: A joint where the curve's direction turns by at least this (degrees) is a corner.
+CORNER_DEG = 40.0
+#: The Douglas–Peucker tolerance (px) of the knots' polyline in which corners are sought.
+EPS_PX = 2.0
+
+
+def corner_knots(
+    stroke: Stroke, corner_deg: float = CORNER_DEG, eps_px: float | None = None
+) -> list[int]:
+    """The joints (index k: between segments k - 1 and k) where the stroke turns a corner: the
+    vertices of the Douglas–Peucker simplification of its knots (``eps_px``) turning at least
+    ``corner_deg`` (a thick corner's skeleton turns over several short segments)."""
+    import numpy as np
+
+    from calli.decompose.polyline import douglas_peucker
+
+    segs = stroke.segments
+    if len(segs) < 2:
+        return []
+    knots = np.array([s.p0 for s in segs] + [segs[-1].p2])
+    vs = douglas_peucker(knots, EPS_PX if eps_px is None else eps_px)
+    out = []
+    for a, k, b in zip(vs, vs[1:], vs[2:], strict=False):
+        u, v = knots[k] - knots[a], knots[b] - knots[k]
+        nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
+        if nu < 1e-9 or nv < 1e-9:
+            continue
+        c = float(u @ v) / (nu * nv)
+        if math.degrees(math.acos(min(max(c, -1.0), 1.0))) >= corner_deg:
+            out.append(int(k))
+    return out
+
+
+def pieces(stroke: Stroke, corner_deg: float = CORNER_DEG) -> list[Stroke]:
+    """The stroke cut at its corners (:func:`corner_knots`)."""
+    cuts = [0, *corner_knots(stroke, corner_deg), len(stroke.segments)]
+    return [Stroke(stroke.segments[i:j]) for i, j in itertools.pairwise(cuts) if j > i]
+
+
+def fit_pieces(strokes: Strokes, mask, corner_deg: float = CORNER_DEG, fit=None) -> Strokes:
+    """``fit`` (:func:`calli.decompose.fit.fit_strokes`) with each stroke's sharp corners
+    fitted as the ends of separate pieces, joined back afterwards (count and order kept)."""
+    from dataclasses import replace
+
+    from calli.geometry import bridge
+
+    if fit is None:
+        from calli.decompose.fit import fit_strokes as fit
+
+    cut = [pieces(s, corner_deg) if s.segments else [s] for s in strokes.strokes]
+    flat = [p for ps in cut for p in ps]
+    fitted = fit(replace(strokes, strokes=tuple(flat)), mask).strokes
+    out, at = [], 0
+    for ps in cut:
+        run = list(fitted[at : at + len(ps)])
+        at += len(ps)
+        segs = run[0].segments
+        for prev, nxt in itertools.pairwise(run):
+            segs = segs + bridge(prev, nxt) + nxt.segments
+        out.append(Stroke(segs, glyph=run[0].glyph))
+    return replace(strokes, strokes=tuple(out))
