@@ -17,7 +17,7 @@ import math
 from calli.formats import Stroke, Strokes
 
 #: A joint where the curve's direction turns by at least this (degrees) is a corner.
-CORNER_DEG = 40.0
+CORNER_DEG = 20.0
 #: The Douglas–Peucker tolerance (px) of the knots' polyline in which corners are sought.
 EPS_PX = 2.0
 
