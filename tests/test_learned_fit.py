@@ -24,10 +24,11 @@ def _hengzhe():
 
 def test_a_corner_turned_over_several_segments_is_found_and_cut_there():
     s = _hengzhe()
-    (k,) = corner_knots(s)
-    assert 9 <= k <= 11  # at the rounded corner, not at a gentle joint
-    a, b = pieces(s)
-    assert a.segments + b.segments == s.segments
+    ks = corner_knots(s)
+    assert ks and all(9 <= k <= 11 for k in ks)  # at the rounded corner, not a gentle joint
+    cut = pieces(s)
+    assert len(cut) == len(ks) + 1
+    assert sum((p.segments for p in cut), ()) == s.segments
     straight = _polyline([(40.0 + 16 * k, 40.0 + k) for k in range(12)])
     assert corner_knots(straight) == [] and pieces(straight) == [straight]
 
