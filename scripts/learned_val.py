@@ -46,14 +46,11 @@ def main() -> None:
             mask, path, corner_sure=a.corner_sure
         )
     if a.fit_pieces is not None:  # every fit below cuts strokes at corners this sharp
-        from calli.decompose import fit, learned_fit
-        from calli.decompose.learned_fit import fit_pieces
+        from calli.decompose import fit_corners
 
+        fit_corners.CORNER_DEG = a.fit_pieces  # 360: the plain fit
         if a.fit_pieces_eps is not None:
-            learned_fit.EPS_PX = a.fit_pieces_eps
-
-        plain = fit.fit_strokes
-        fit.fit_strokes = lambda s, m, iters=fit.ITERS: fit_pieces(s, m, a.fit_pieces, plain)
+            fit_corners.EPS_PX = a.fit_pieces_eps
     chars = selected_chars(a)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     font = ensure_font(a.font)

@@ -112,7 +112,9 @@ def test_the_decompose_path_imports_no_scipy():
 
 
 #: A small random mask placed somewhere on a larger empty canvas: the ink's window is a part.
-placed = st.tuples(masks, st.integers(0, 6), st.integers(0, 6), st.integers(0, 6), st.integers(0, 6))
+placed = st.tuples(
+    masks, st.integers(0, 6), st.integers(0, 6), st.integers(0, 6), st.integers(0, 6)
+)
 
 
 @settings(max_examples=150, deadline=None)

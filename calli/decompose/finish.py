@@ -18,7 +18,8 @@ A method only *proposes* strokes, in the square working canvas of
    among the others. No method returns a drawing that misses part of the
    glyph; the provenance says how much of the ink the strokes cover;
 5. **fit** (``DecomposeSpec.fit``): the geometry optimised against the glyph
-   (:func:`calli.decompose.fit.fit_strokes`); count and order stay;
+   (:func:`calli.decompose.fit.fit_strokes`), each stroke's sharp corners fitted as the ends of
+   separate pieces (:func:`calli.decompose.fit_corners.fit_pieces`); count and order stay;
 6. **order**: with ``DecomposeSpec.order == "rules"`` the strokes are put in the writing rules'
    order (:func:`calli.decompose.order.order_strokes`);
 7. **map back** to the input image's pixels, with the binarised glyph and the provenance.
@@ -255,7 +256,8 @@ def finish(
     extra: dict | None = None,
 ) -> Strokes:
     """Proposed strokes (working px) → the finished strokes in the input's px (see module)."""
-    from calli.decompose.fit import fit_strokes, snap_to_axis
+    from calli.decompose.fit import snap_to_axis
+    from calli.decompose.fit_corners import fit_pieces
 
     mask = prep.mask
     strokes = list(proposed)
@@ -269,7 +271,7 @@ def finish(
         work = join_false_breaks(work, mask)
     work = guarantee_ink(work, mask, add=recipe.add_strokes)
     if spec.fit and not recipe.fitted:
-        work = fit_strokes(work, mask)
+        work = fit_pieces(work, mask)
     if spec.order == "rules":
         work = by_rules(work)
     coverage = ink_coverage(work, mask)

@@ -174,7 +174,7 @@ def corner_rows(pts: np.ndarray, eps: float, min_piece: float):
     ``learned_seg.corner_candidates`` and ``corner_features`` for all its corners at once,
     the rules' cuts (``skeleton.split_by_grammar``) from the same corners."""
     from calli.decompose.polyline import cumulative_length, direction_class
-    from calli.decompose.skeleton import _ALLOWED, CORNER_DEG, HOOK_FRAC, HOOK_PX, corners
+    from calli.decompose.skeleton import CORNER_DEG, HOOK_FRAC, HOOK_PX, TURNS, corners
 
     vs = corners(pts, eps, min_piece)
     if len(vs) < 3:
@@ -195,7 +195,7 @@ def corner_rows(pts: np.ndarray, eps: float, min_piece: float):
         head, tail = arc[vs[k]] - arc[cuts[-1]], arc[-1] - arc[vs[k]]
         if head <= max(HOOK_PX, HOOK_FRAC * tail) or tail <= max(HOOK_PX, HOOK_FRAC * head):
             continue  # a brush head, a hook or a tail
-        if cls[c + 1] not in _ALLOWED.get(cls[c], set()):
+        if cls[c + 1] not in TURNS.get(cls[c], set()):
             cuts.append(vs[k])
     rule = [v in cuts[1:] for v in vs[1:-1]]
     na, nb = na + 1e-9, nb + 1e-9

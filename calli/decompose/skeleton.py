@@ -76,7 +76,9 @@ BLOB_ELONGATION = 1.3
 # --------------------------------------------------------------------------- strokes
 
 
-_ALLOWED = {
+#: The hanzi stroke grammar: the direction classes one stroke may turn into from each one
+#: (横折 →↓, 竖提 ↓↗, 撇点 ↙↘); any other turn at a sharp corner starts a new stroke.
+TURNS = {
     "R": {"D", "DL", "DR"},
     "D": {"R", "UR", "DL", "DR"},
     "DL": {"R", "UR", "DR", "D"},
@@ -130,7 +132,7 @@ def split_by_grammar(
         head, tail = arc[vs[k]] - arc[cuts[-1]], arc[-1] - arc[vs[k]]
         if head <= max(HOOK_PX, HOOK_FRAC * tail) or tail <= max(HOOK_PX, HOOK_FRAC * head):
             continue  # a brush head, a hook or a tail
-        if direction_class(b) not in _ALLOWED.get(direction_class(a), set()):
+        if direction_class(b) not in TURNS.get(direction_class(a), set()):
             cuts.append(vs[k])
     cuts.append(len(pts) - 1)
     return [pts[i : j + 1] for i, j in itertools.pairwise(cuts) if j > i]

@@ -1,10 +1,10 @@
-"""The corner-aware fit (:mod:`calli.decompose.learned_fit`)."""
+"""The corner-aware fit (:mod:`calli.decompose.fit_corners`)."""
 
 import itertools
 
 import numpy as np
 
-from calli.decompose.learned_fit import corner_knots, fit_pieces, pieces
+from calli.decompose.fit_corners import corner_knots, fit_pieces, pieces
 from calli.formats import Canvas, Segment, Stroke, Strokes
 
 

@@ -1,12 +1,16 @@
 """The fit for strokes that turn corners: each straight run fitted as if a stroke of its own.
 
-The learned segmentation keeps a 横折, a 竖提 or a 竖弯钩 whole, where the rules cut it into
-pieces. :func:`calli.decompose.fit.fit_strokes` moves one knot and one width at a joint shared
-by the segments on both sides of it, so at a sharp corner (the heel of a 竖提: a wide 竖 turning
-into a thin 提) the fitted stroke compromises and leaves the corner's outside bare, where the
-rules' two pieces, each with its own end, cover it. :func:`fit_pieces` cuts each stroke at its
-sharp joints, fits the pieces together as strokes of their own, and joins them back in order
-(a straight bridge where the fitted ends moved apart), so the count and order stay.
+A 横折, a 竖提 or a 竖弯钩 is one stroke. :func:`calli.decompose.fit.fit_strokes` moves one knot
+and one width at a joint shared by the segments on both sides of it, so at a sharp corner (the
+heel of a 竖提: a wide 竖 turning into a thin 提) the fitted stroke compromises and leaves the
+corner's outside bare, where two strokes, each with its own end, would cover it.
+:func:`fit_pieces` cuts each stroke at its sharp joints, fits the pieces together as strokes of
+their own, and joins them back in order (a straight bridge where the fitted ends moved apart),
+so the count and order stay. The shared finish fits every method's strokes this way.
+
+Found on held-out training characters (train_5000 4200–4299, AR PL KaitiM GB; docs/learned.md):
+corners from 20° in a 2-px Douglas–Peucker of the knots; CD 0.6524 → 0.6475 px for the learned
+segmentation, 0.6524 → 0.6489 for the rules' (measured at 25°), IoU +0.0005.
 """
 
 from __future__ import annotations
@@ -55,9 +59,10 @@ def pieces(stroke: Stroke, corner_deg: float = CORNER_DEG) -> list[Stroke]:
     return [Stroke(stroke.segments[i:j]) for i, j in itertools.pairwise(cuts) if j > i]
 
 
-def fit_pieces(strokes: Strokes, mask, corner_deg: float = CORNER_DEG, fit=None) -> Strokes:
-    """``fit`` (:func:`calli.decompose.fit.fit_strokes`) with each stroke's sharp corners
-    fitted as the ends of separate pieces, joined back afterwards (count and order kept)."""
+def fit_pieces(strokes: Strokes, mask, corner_deg: float | None = None, fit=None) -> Strokes:
+    """``fit`` (:func:`calli.decompose.fit.fit_strokes`) with each stroke's corners of
+    ``corner_deg`` (default ``CORNER_DEG``) fitted as the ends of separate pieces, joined back
+    afterwards (count and order kept)."""
     from dataclasses import replace
 
     from calli.geometry import bridge
@@ -65,7 +70,8 @@ def fit_pieces(strokes: Strokes, mask, corner_deg: float = CORNER_DEG, fit=None)
     if fit is None:
         from calli.decompose.fit import fit_strokes as fit
 
-    cut = [pieces(s, corner_deg) if s.segments else [s] for s in strokes.strokes]
+    deg = CORNER_DEG if corner_deg is None else corner_deg
+    cut = [pieces(s, deg) if s.segments else [s] for s in strokes.strokes]
     flat = [p for ps in cut for p in ps]
     fitted = fit(replace(strokes, strokes=tuple(flat)), mask).strokes
     out, at = [], 0
