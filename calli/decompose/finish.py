@@ -19,7 +19,9 @@ A method only *proposes* strokes, in the square working canvas of
    glyph; the provenance says how much of the ink the strokes cover;
 5. **fit** (``DecomposeSpec.fit``): the geometry optimised against the glyph
    (:func:`calli.decompose.fit.fit_strokes`), each stroke's sharp corners fitted as the ends of
-   separate pieces (:func:`calli.decompose.fit_corners.fit_pieces`); count and order stay;
+   separate pieces (``fit_corners``: :func:`calli.decompose.fit_corners.fit_pieces`; not for
+   a pen's letters, whose cusps it rounds worse, on Hershey faces outside the benchmark:
+   ``scripts/fit_corners_latin.py``); count and order stay;
 6. **order**: with ``DecomposeSpec.order == "rules"`` the strokes are put in the writing rules'
    order (:func:`calli.decompose.order.order_strokes`);
 7. **map back** to the input image's pixels, with the binarised glyph and the provenance.
@@ -67,6 +69,7 @@ class FinishRecipe:
     join: bool = False  # join consecutive strokes across a gap inside the ink
     add_strokes: bool = True  # the ink guarantee may add strokes (False: only lengthen them)
     fitted: bool = False  # the method fitted its strokes itself: the finish does not again
+    fit_corners: bool = True  # fit sharp corners as piece ends (hanzi; a pen's cusps: False)
 
 
 def ink_coverage(strokes: Strokes, mask: np.ndarray) -> float:
@@ -256,7 +259,7 @@ def finish(
     extra: dict | None = None,
 ) -> Strokes:
     """Proposed strokes (working px) → the finished strokes in the input's px (see module)."""
-    from calli.decompose.fit import snap_to_axis
+    from calli.decompose.fit import fit_strokes, snap_to_axis
     from calli.decompose.fit_corners import fit_pieces
 
     mask = prep.mask
@@ -271,7 +274,7 @@ def finish(
         work = join_false_breaks(work, mask)
     work = guarantee_ink(work, mask, add=recipe.add_strokes)
     if spec.fit and not recipe.fitted:
-        work = fit_pieces(work, mask)
+        work = fit_pieces(work, mask) if recipe.fit_corners else fit_strokes(work, mask)
     if spec.order == "rules":
         work = by_rules(work)
     coverage = ink_coverage(work, mask)

@@ -11,6 +11,7 @@ per glyph, or given a batch, from a notebook, the CLI, a batch worker or the ben
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -114,7 +115,15 @@ class SkeletonDecomposer(_Method):
 
         prep = prepare(grey)
         script = detect(self.spec.script, prep.mask, char)
-        out = self._finish(self._propose(prep, script), prep, source)
+        recipe = self.recipe if script == "hanzi" else replace(self.recipe, fit_corners=False)
+        out = finish(
+            self._propose(prep, script),
+            prep,
+            self.spec,
+            recipe,
+            weights_id=self.weights_id,
+            source=source,
+        )
         if self.spec.effective_order == "learned" and script == "hanzi":
             from calli.decompose.learned import reorder
 
@@ -206,8 +215,6 @@ class ReferenceDecomposer(_Method):
     def __call__(
         self, grey: np.ndarray, *, source: str | None = None, char: str | None = None
     ) -> Strokes:
-        from dataclasses import replace
-
         from calli.decompose import reference
         from calli.refdata import lookup
 
