@@ -68,6 +68,27 @@ def test_searches_are_cached_and_read_back(glyphs, tmp_path, monkeypatch):
     monkeypatch.undo()
     imitate.searched_examples("brush", glyphs[:1], {"max_offset": 0.02}, 2, cache=tmp_path)
     assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 3
+    # and so is another order of the dimensions or another least gain; the defaults are not
+    imitate.searched_examples("brush", glyphs[:1], {}, 2, cache=tmp_path, dims=[2, 0, 1])
+    imitate.searched_examples("brush", glyphs[:1], {}, 2, cache=tmp_path, min_gain=1e-4)
+    imitate.searched_examples("brush", glyphs[:1], {}, 2, cache=tmp_path, dims=None, min_gain=0)
+    assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 5
+
+
+def test_search_moves_only_the_dimensions_asked_and_only_for_enough_gain(glyphs):
+    g = glyphs[0]
+    found, before, after = search_glyph("fude", g, {}, 3, dims=[2, 3])
+    assert after > before
+    for a in found:
+        assert not a[:, :2].any()  # offsets never searched
+    assert any(a[:, 2:].any() for a in found)
+    # a least gain above any one move's gain moves nothing
+    still, before2, after2 = search_glyph("fude", g, {}, 3, min_gain=1.0)
+    assert before2 == before and after2 == before
+    assert not any(a.any() for a in still)
+    # a small one still moves where that pays, never scoring below unrefined
+    _, _, after3 = search_glyph("fude", g, {}, 3, min_gain=1e-4)
+    assert before < after3
 
 
 @pytest.mark.parametrize("tool", ["brush", "fude", "marker"])

@@ -85,10 +85,12 @@ def search_glyph(
     knots: int = 2,
     passes: int = 1,
     dims: Sequence[int] | None = None,
+    min_gain: float = 0.0,
 ) -> tuple[list[np.ndarray], float, float]:
     """The searched actions of one glyph's strokes, one (N_k, |a|) array per stroke, with the
     IoU of the unrefined writing and of the searched one. ``knots`` 0: one knot at every
-    point; ``dims``: the action dimensions searched (default: all; the others stay 0)."""
+    point; ``dims``: the action dimensions searched, in that order (default: all in turn; the
+    others stay 0); ``min_gain``: a knot moves only where that raises the glyph IoU by more."""
     env = StrokeWriter(tool, [glyph], **{**env_kwargs, "scope": "territory"})
     dim, dist = env.act_dim, glyph.dist
     n_pts = [len(p) for p in glyph.points]
@@ -115,7 +117,7 @@ def search_glyph(
                         cand = best.copy()
                         cand[q, d] = v
                         s = writing.iou_with(k, poses(k, cand))
-                        if s > score:
+                        if s > score + min_gain:
                             best, score = cand, s
         writing.set(k, poses(k, best))
         found.append(knot_actions(n_pts[k], best))
@@ -129,21 +131,25 @@ def searched_examples(
     knots: int = 2,
     progress: Callable[[int, int], None] | None = None,
     cache: str | Path | None = None,
+    dims: Sequence[int] | None = None,
+    min_gain: float = 0.0,
 ) -> tuple[list[list[np.ndarray]], dict]:
     """The searched actions of many glyphs (per glyph, per stroke), and what the search reached.
 
     ``cache``: a folder where each glyph's search is kept (keyed by the tool, the knots, the env
-    settings and the glyph's points and mask), so that a resumed or repeated run searches a
-    glyph once."""
+    settings, the search's ``dims`` and ``min_gain`` and the glyph's points and mask), so that a
+    resumed or repeated run searches a glyph once. ``dims``, ``min_gain``: see
+    :func:`search_glyph`."""
+    opts = {} if dims is None and not min_gain else {"dims": dims, "min_gain": min_gain}
     found, before, after = [], [], []
     for i, g in enumerate(glyphs):
-        f = _cache_file(cache, tool, g, env_kwargs, knots) if cache is not None else None
+        f = _cache_file(cache, tool, g, env_kwargs, knots, opts) if cache is not None else None
         if f is not None and f.is_file():
             with np.load(f) as z:
                 a = [z[f"a{k}"] for k in range(len(g.points))]
                 b, c = float(z["before"]), float(z["after"])
         else:
-            a, b, c = search_glyph(tool, g, env_kwargs, knots)
+            a, b, c = search_glyph(tool, g, env_kwargs, knots, dims=dims, min_gain=min_gain)
             if f is not None:
                 f.parent.mkdir(parents=True, exist_ok=True)
                 tmp = f.with_suffix(".tmp.npz")
@@ -163,8 +169,11 @@ def searched_examples(
     return found, info
 
 
-def _cache_file(cache: str | Path, tool: str, g: Glyph, env_kwargs: dict, knots: int) -> Path:
-    h = hashlib.sha1(json.dumps([tool, knots, sorted(env_kwargs.items())]).encode())
+def _cache_file(
+    cache: str | Path, tool: str, g: Glyph, env_kwargs: dict, knots: int, opts: dict | None = None
+) -> Path:
+    key = [tool, knots, sorted(env_kwargs.items())] + ([sorted(opts.items())] if opts else [])
+    h = hashlib.sha1(json.dumps(key).encode())
     for p in g.points:
         h.update(np.ascontiguousarray(p, np.float64).tobytes())
     h.update(np.packbits(g.mask).tobytes())
@@ -237,7 +246,16 @@ def warm_start(
     n = min(settings.imitate_glyphs, len(glyphs))
     pick = [glyphs[i] for i in sorted(int(i) for i in rng.choice(len(glyphs), n, replace=False))]
     env_kwargs = {"max_offset": settings.max_offset, "size_offset": settings.size_offset}
-    found, info = searched_examples(tool, pick, env_kwargs, settings.imitate_knots, cache=cache)
+    dims = list(settings.imitate_dims) or None
+    found, info = searched_examples(
+        tool,
+        pick,
+        env_kwargs,
+        settings.imitate_knots,
+        cache=cache,
+        dims=dims,
+        min_gain=settings.imitate_min_gain,
+    )
     obs, acts, _ = gather(tool, pick, found, env_kwargs)
     info["examples"] = [len(obs)]
     info["mse"] = [clone_into(algo.policy.actor, obs, acts, settings.imitate_steps, seed)]

@@ -123,6 +123,11 @@ class SACSettings:
     imitate_dagger: int = 0
     """DAgger rounds after the first fit: the actor writes the glyphs itself and the states it
     reaches are labelled with the searched actions (calli.refine.imitate)."""
+    imitate_dims: list[int] = field(default_factory=list)
+    """The action dimensions the search moves, in that order (empty: all, in their order)."""
+    imitate_min_gain: float = 0.0
+    """A searched knot moves only where that raises the glyph's IoU by more than this: the
+    teacher then leaves alone what gains next to nothing."""
     threads: int = 1
     """torch threads (the machine is shared)."""
     env_kwargs: dict = field(default_factory=dict)
