@@ -18,6 +18,12 @@ states are also gathered DAgger-style: ``dagger`` more rounds, each writing ever
 the actor as fitted so far and labelling the states it reaches with the searched action at the
 same point, then fitting again on all the states so far. Only the actor learns here; SAC then
 continues from it, if asked.
+
+What the teacher searches first matters to what a clone can learn of it. Moving the points
+along a stroke slides its width profile (each point keeps its size), so searched first, the
+along offset takes the gain a size change would give, by a detour no input of the state
+explains (docs/performance.md, refine round 6); the fude pen's teacher searches the size first
+(``dims``) and moves a knot only for a real gain (``min_gain``), and its clone keeps much more.
 """
 
 from __future__ import annotations
