@@ -109,3 +109,21 @@ def test_writing_that_keeps_its_drawing_scores_the_same(tool, glyphs):
             assert kept.set(k, cand, True) == plain.set(k, cand, True)
             assert kept.iou == plain.iou
     assert kept.cache
+
+
+def test_a_first_run_trains_on_the_strokes_a_resumed_run_reads(tmp_path):
+    """Training glyphs decomposed now are the ones read back from their cache later, to the
+    last bit: else a resumed run finds none of its first run's cached searches."""
+    from calli.decompose.methods import make
+    from calli.refine.glyphs import training_glyphs
+    from calli.refine.imitate import _cache_file
+
+    dec = make("skeleton+fit")
+    first = training_glyphs(dec, limit=2, cache=tmp_path)
+    again = training_glyphs(dec, limit=2, cache=tmp_path)
+    assert len(first) == len(again) > 0
+    for a, b in zip(first, again, strict=True):
+        ga, gb = Glyph.from_strokes(a), Glyph.from_strokes(b)
+        for p, q in zip(ga.points, gb.points, strict=True):
+            np.testing.assert_array_equal(p, q)
+        assert _cache_file(tmp_path, "fude", ga, {}, 9) == _cache_file(tmp_path, "fude", gb, {}, 9)

@@ -207,7 +207,8 @@ def training_glyphs(
     Results are cached as calli.strokes files in ``cache`` (default: none).
     """
     from calli.fonts import render_char
-    from calli.formats import dumps, load
+    from calli.formats import dumps, load, loads
+    from calli.io import write_atomic
     from calli.resources import data_dir
     from calli.sources import ensure_font
 
@@ -226,6 +227,10 @@ def training_glyphs(
         grey = render_char(font_path, ch, 256).astype(np.float32) / 255.0
         s = decompose(grey)
         if f is not None:
-            f.write_text(dumps(s), encoding="utf-8")
+            text = dumps(s)
+            write_atomic(f, text)
+            # what a later run reads back (its floats as written): a first run and a resumed
+            # one then train on the same strokes, and find the same cached searches
+            s = loads(text)
         out.append(s)
     return [s for s in out if s.strokes and s.glyph_png is not None]
