@@ -68,6 +68,27 @@ def test_searches_are_cached_and_read_back(glyphs, tmp_path, monkeypatch):
     monkeypatch.undo()
     imitate.searched_examples("brush", glyphs[:1], {"max_offset": 0.02}, 2, cache=tmp_path)
     assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 3
+    # and so is another order of the dimensions or another least gain; the defaults are not
+    imitate.searched_examples("brush", glyphs[:1], {}, 2, cache=tmp_path, dims=[2, 0, 1])
+    imitate.searched_examples("brush", glyphs[:1], {}, 2, cache=tmp_path, min_gain=1e-4)
+    imitate.searched_examples("brush", glyphs[:1], {}, 2, cache=tmp_path, dims=None, min_gain=0)
+    assert len(list(tmp_path.glob("brush-k2-*.npz"))) == 5
+
+
+def test_search_moves_only_the_dimensions_asked_and_only_for_enough_gain(glyphs):
+    g = glyphs[0]
+    found, before, after = search_glyph("fude", g, {}, 3, dims=[2, 3])
+    assert after > before
+    for a in found:
+        assert not a[:, :2].any()  # offsets never searched
+    assert any(a[:, 2:].any() for a in found)
+    # a least gain above any one move's gain moves nothing
+    still, before2, after2 = search_glyph("fude", g, {}, 3, min_gain=1.0)
+    assert before2 == before and after2 == before
+    assert not any(a.any() for a in still)
+    # a small one still moves where that pays, never scoring below unrefined
+    _, _, after3 = search_glyph("fude", g, {}, 3, min_gain=1e-4)
+    assert before < after3
 
 
 @pytest.mark.parametrize("tool", ["brush", "fude", "marker"])
@@ -88,3 +109,21 @@ def test_writing_that_keeps_its_drawing_scores_the_same(tool, glyphs):
             assert kept.set(k, cand, True) == plain.set(k, cand, True)
             assert kept.iou == plain.iou
     assert kept.cache
+
+
+def test_a_first_run_trains_on_the_strokes_a_resumed_run_reads(tmp_path):
+    """Training glyphs decomposed now are the ones read back from their cache later, to the
+    last bit: else a resumed run finds none of its first run's cached searches."""
+    from calli.decompose.methods import make
+    from calli.refine.glyphs import training_glyphs
+    from calli.refine.imitate import _cache_file
+
+    dec = make("skeleton+fit")
+    first = training_glyphs(dec, limit=2, cache=tmp_path)
+    again = training_glyphs(dec, limit=2, cache=tmp_path)
+    assert len(first) == len(again) > 0
+    for a, b in zip(first, again, strict=True):
+        ga, gb = Glyph.from_strokes(a), Glyph.from_strokes(b)
+        for p, q in zip(ga.points, gb.points, strict=True):
+            np.testing.assert_array_equal(p, q)
+        assert _cache_file(tmp_path, "fude", ga, {}, 9) == _cache_file(tmp_path, "fude", gb, {}, 9)
