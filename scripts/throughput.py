@@ -153,7 +153,10 @@ def _ray_steady(src: Path, out: Path, ref: dict, method: str | None) -> dict:
 
 
 def _human(hours: float) -> str:
-    return f"{hours * 60:.0f} min" if hours < 1 else f"{hours:.1f} h"
+    minutes = hours * 60
+    if hours >= 1:
+        return f"{hours:.1f} h"
+    return f"{minutes:.1f} min" if minutes < 10 else f"{minutes:.0f} min"
 
 
 if __name__ == "__main__":
