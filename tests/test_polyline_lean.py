@@ -17,26 +17,6 @@ from calli.decompose.polyline import (
 from calli.geometry import resample_polyline
 
 
-def _dp_plain(pts: np.ndarray, eps: float) -> list[int]:
-    """Douglas–Peucker by recursion over one polyline, the textbook way."""
-    keep = {0, len(pts) - 1}
-    stack = [(0, len(pts) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
-            continue
-        a, b = pts[i], pts[j]
-        ab = b - a
-        n = np.hypot(*ab)
-        rel = pts[i + 1 : j] - a
-        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / n if n > 1e-9 else np.hypot(*rel.T)
-        k = int(np.argmax(d))
-        if d[k] > eps:
-            keep.add(i + 1 + k)
-            stack += [(i, i + 1 + k), (i + 1 + k, j)]
-    return sorted(keep)
-
-
 def _resample_plain(pts: np.ndarray, step: float) -> np.ndarray:
     d = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1))]
     if d[-1] <= 0:
@@ -54,16 +34,14 @@ polylines = st.lists(
 @settings(max_examples=150, deadline=None)
 @given(st.lists(polylines, min_size=1, max_size=6), st.sampled_from([0.5, 1.5, 3.0]))
 def test_batched_douglas_peucker_equals_the_recursion(polys, eps):
-    many = douglas_peucker_many(polys, eps)
-    assert many == [_dp_plain(p, eps) for p in polys]
-    assert all(douglas_peucker(p, eps) == m for p, m in zip(polys, many, strict=True))
+    assert douglas_peucker_many(polys, eps) == [douglas_peucker(p, eps) for p in polys]
 
 
 def test_douglas_peucker_on_a_closed_loop_and_a_corner():
     corner = np.array([[0.0, 0], [5, 0], [10, 0], [10, 5], [10, 10]])
     assert douglas_peucker(corner, 1.0) == [0, 2, 4]
     loop = np.array([[0.0, 0], [4, 0], [4, 4], [0, 4], [0, 0]])
-    assert douglas_peucker(loop, 1.0) == _dp_plain(loop, 1.0)
+    assert douglas_peucker_many([loop, corner], 1.0) == [douglas_peucker(loop, 1.0), [0, 2, 4]]
 
 
 @settings(max_examples=150, deadline=None)

@@ -18,6 +18,8 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
+
 from calli.formats import Stroke, Strokes
 
 #: A joint where the curve's direction turns by at least this (degrees) is a corner.
@@ -32,8 +34,6 @@ def corner_knots(
     """The joints (index k: between segments k - 1 and k) where the stroke turns a corner: the
     vertices of the Douglas–Peucker simplification of its knots (``eps_px``) turning at least
     ``corner_deg`` (a thick corner's skeleton turns over several short segments)."""
-    import numpy as np
-
     from calli.decompose.polyline import douglas_peucker
 
     segs = stroke.segments

@@ -58,9 +58,20 @@ class _Method:
     def propose(self, prep: Prepared, char: str | None = None) -> list[Stroke]:
         raise NotImplementedError
 
-    def _finish(self, proposed: list[Stroke], prep: Prepared, source: str | None) -> Strokes:
+    def _finish(
+        self,
+        proposed: list[Stroke],
+        prep: Prepared,
+        source: str | None,
+        recipe: FinishRecipe | None = None,
+    ) -> Strokes:
         return finish(
-            proposed, prep, self.spec, self.recipe, weights_id=self.weights_id, source=source
+            proposed,
+            prep,
+            self.spec,
+            self.recipe if recipe is None else recipe,
+            weights_id=self.weights_id,
+            source=source,
         )
 
     def __call__(
@@ -116,14 +127,7 @@ class SkeletonDecomposer(_Method):
         prep = prepare(grey)
         script = detect(self.spec.script, prep.mask, char)
         recipe = self.recipe if script == "hanzi" else replace(self.recipe, fit_corners=False)
-        out = finish(
-            self._propose(prep, script),
-            prep,
-            self.spec,
-            recipe,
-            weights_id=self.weights_id,
-            source=source,
-        )
+        out = self._finish(self._propose(prep, script), prep, source, recipe)
         if self.spec.effective_order == "learned" and script == "hanzi":
             from calli.decompose.learned import reorder
 

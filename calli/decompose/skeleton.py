@@ -222,7 +222,7 @@ def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stro
     ``pair(g, dt)`` and ``split(pts, eps, min_piece)`` replace steps 4 and 5 (default: the
     rules, :func:`pair_branches` and :func:`split_by_grammar`); :mod:`calli.decompose.learned_seg`
     passes learned ones."""
-    pair, split = pair or pair_branches, split or split_by_grammar
+    pair = pair or pair_branches
     traced = skeleton_graph_of(mask)
     if traced is None:
         return ()
@@ -238,7 +238,7 @@ def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stro
             r0, r1 = radius_at(dt, pts[0]), radius_at(dt, pts[-1])
             pts = extend_to_edge(extend_to_edge(pts, m, True, r0), m, False, r1)
         lines.append(pts if closed else orient(pts))
-    if split is split_by_grammar:  # the rules: every chain's Douglas–Peucker in one pass
+    if split is None:  # the rules: every chain's Douglas–Peucker in one pass
         for pts, vs in zip(lines, douglas_peucker_many(lines, eps), strict=True):
             polys.extend(orient(piece) for piece in split_by_grammar(pts, eps, min_piece, vs))
     else:
