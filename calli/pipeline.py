@@ -1,7 +1,7 @@
 """The Python twin of the shell pipe: what ``calli decompose | calli refine | calli render`` does.
 
 from calli import pipeline
-strokes = pipeline.decompose("glyph.png")                 # skeleton+fit, the default
+strokes = pipeline.decompose("glyph.png")                 # learned+fit, the default
 strokes = pipeline.decompose("glyph.png", "model+fit+rules")
 traj = pipeline.refine(strokes, "brush")
 png = pipeline.render(traj, size=512)

@@ -5,8 +5,9 @@ Usage: python scripts/decompose_speed.py [--n 200] [-m SPEC ...] [--profile]
 Every glyph is decomposed by every method in turn (so a busy machine slows them alike), warm
 (each method runs once before the clock starts), through the same entry point as the CLI
 (:func:`calli.pipeline.decomposer`), with the image already decoded. A method is a spec string
-(:mod:`calli.decompose.spec`): ``skeleton+fit+learned`` is the default, ``skeleton+learned`` is
-it with ``--no-fit``, ``skeleton+fit`` and ``skeleton`` are the rules' order with and without
+(:mod:`calli.decompose.spec`): ``learned+fit`` is the default, ``learned`` is it with
+``--no-fit``; ``skeleton+fit+learned`` (the default before it) is the rules' strokes in the
+learned order, ``skeleton+fit`` and ``skeleton`` the rules' strokes and order with and without
 the fit; ``model…`` specs need torch; ``reference+fit`` is given each glyph's character.
 "in fit" is the time spent inside ``calli.decompose.fit.fit_strokes`` itself; "the fit alone"
 lines are the difference of a method with and without the fit (which also moves the cost of
@@ -25,7 +26,7 @@ import argparse  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
-DEFAULT_RUN = ["skeleton+fit+learned", "skeleton+learned", "skeleton+fit", "skeleton"]
+DEFAULT_RUN = ["learned+fit", "learned", "skeleton+fit+learned", "skeleton+fit", "skeleton"]
 
 
 def main() -> None:
@@ -88,6 +89,7 @@ def main() -> None:
             f"{1e3 * fit_time[name] / len(ts):7.1f}"
         )
     for with_fit, without in (
+        ("learned+fit", "learned"),
         ("skeleton+fit+learned", "skeleton+learned"),
         ("skeleton+fit", "skeleton"),
     ):

@@ -25,10 +25,12 @@ def main() -> None:
     ap.add_argument("--steps", default="2000,20000")
     ap.add_argument("--glyphs", type=int, default=3)
     ap.add_argument("--weights-dir", default=None, help="folder with refine-{tool}.safetensors")
+    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
     ap.add_argument(
         "--cache",
-        default="runs/refine/coarse/skeleton+fit",
-        help="the coarse strokes calli train refine cached (decomposed again where missing)",
+        default=None,
+        help="the coarse strokes calli train refine cached (default: runs/refine/coarse/SPEC; "
+        "decomposed again where missing)",
     )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -37,11 +39,14 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
     from calli.refine.infer import _glyph_mask, iou, load_policy, refine
     from calli.refine.sac import training_glyphs
 
     held_out = load_policy("brush").card["settings"]["held_out"]
-    data = training_glyphs(make("skeleton+fit"), "train_1000", cache=args.cache)[-held_out:]
+    run = make(args.coarse or DEFAULT)
+    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
+    data = training_glyphs(run, "train_1000", cache=cache)[-held_out:]
     pick = np.linspace(0, len(data) - 1, args.glyphs).round().astype(int)
     glyphs = [data[i] for i in pick]
     rows = []

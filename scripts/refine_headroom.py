@@ -34,11 +34,17 @@ def main() -> None:
     ap.add_argument("--tools", default="brush,fude")
     ap.add_argument("--glyphs", type=int, default=8)
     ap.add_argument("--knots", default="1,2,3,5,9,0", help="K per stroke; 0: every point")
-    ap.add_argument("--cache", default="runs/refine/coarse/skeleton+fit")
+    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
+    ap.add_argument(
+        "--cache",
+        default=None,
+        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
     from calli.geometry import join_false_breaks
     from calli.refine.choose import Writing
     from calli.refine.glyphs import Glyph, trim_off_ink
@@ -48,7 +54,9 @@ def main() -> None:
     from calli.refine.writer import StrokeWriter
 
     held_out = load_policy("brush").card["settings"]["held_out"]
-    data = training_glyphs(make("skeleton+fit"), "train_1000", cache=args.cache)[-held_out:]
+    run = make(args.coarse or DEFAULT)
+    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
+    data = training_glyphs(run, "train_1000", cache=cache)[-held_out:]
     pick = np.linspace(0, len(data) - 1, args.glyphs).round().astype(int)
     knots = [int(k) for k in args.knots.split(",")]
     rows = []

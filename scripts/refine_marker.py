@@ -61,6 +61,7 @@ def main() -> None:
 
     from calli.bench.groundtruth import load_set
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
     from calli.io import png_bytes, write_atomic
     from calli.refine.glyphs import stroke_samples
     from calli.refine.infer import load_policy, refine, unrefined
@@ -68,7 +69,7 @@ def main() -> None:
     from calli.utensils import Marker
 
     glyphs = subset(load_set(args.set), args.n)
-    run = make("skeleton+fit")
+    run = make(DEFAULT)
     policy = load_policy("marker", args.weights)
     nib = Marker()
     w_px = 256
@@ -94,7 +95,7 @@ def main() -> None:
         if row:
             panels.append(np.hstack(row))
     w = np.concatenate(widths)
-    print(f"{args.set}, {len(glyphs)} glyphs, default strokes (skeleton+fit), flat marker\n")
+    print(f"{args.set}, {len(glyphs)} glyphs, default strokes ({DEFAULT}), flat marker\n")
     print("| marker written | IoU | glyph missed | ink outside (share of the glyph) |")
     print("| --- | ---: | ---: | ---: |")
     for name, v in rows.items():

@@ -41,13 +41,14 @@ def docs_images(folder: str, image: str | None = None, weights_dir: str | None =
     import cv2
 
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
     from calli.io import png_bytes, read_image
     from calli.refine.infer import iou, load_policy, refine, unrefined
     from calli.render import picture
     from calli.resources import data_dir
 
     grey = read_image(image or data_dir() / "examples" / "yong.png")
-    strokes = make("skeleton+fit")(grey)  # what `calli decompose` gives by default
+    strokes = make(DEFAULT)(grey)  # what `calli decompose` gives
     mask = grey < 0.5
     size = 384
     for tool in ("brush", "fude", "marker"):
@@ -100,11 +101,12 @@ def main() -> None:
 
     from calli.bench.groundtruth import load_set
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT, DecomposeSpec
     from calli.geometry import join_false_breaks
     from calli.refine.infer import _glyph_mask, iou, load_policy, pen_lifts, refine, unrefined
 
     glyphs = subset(load_set(args.set), args.n)
-    run = make("skeleton" if args.no_fit else "skeleton+fit")
+    run = make(DecomposeSpec.parse(DEFAULT).with_options(fit=not args.no_fit))
     coarse = [run(g.image) for g in glyphs]
     masks = [g.ink for g in glyphs]
     rows = []
@@ -146,7 +148,7 @@ def main() -> None:
                 "policy_train_seconds": policy.card.get("train_seconds"),
             }
         )
-    how = "calli.decompose.skeleton" if args.no_fit else "skeleton, fitted (calli.decompose.fit)"
+    how = run.spec.name + (", unfitted" if args.no_fit else "")
     print(f"{args.set}, {len(coarse)} glyphs, coarse strokes from {how}\n")
     print(
         "| tool | IoU unrefined | IoU joined, unrefined | IoU refined | IoU policy only (no guard) "

@@ -30,7 +30,12 @@ def main() -> None:
     ap.add_argument("--tool", default="fude")
     ap.add_argument("--searched", required=True, help="a run's TOOL/searched folder")
     ap.add_argument("--knots", type=int, default=9)
-    ap.add_argument("--cache", default="runs/refine/coarse/skeleton+fit")
+    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
+    ap.add_argument(
+        "--cache",
+        default=None,
+        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's)",
+    )
     ap.add_argument("--fit-steps", type=int, default=3000)
     ap.add_argument(
         "--hide",
@@ -43,6 +48,7 @@ def main() -> None:
     from pathlib import Path
 
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
     from calli.refine.choose import Writing
     from calli.refine.glyphs import trim_off_ink
     from calli.refine.imitate import _cache_file, gather, residual_poses
@@ -51,7 +57,9 @@ def main() -> None:
 
     s = shipped_settings(args.tool)
     kw = {"max_offset": s.max_offset, "size_offset": s.size_offset}
-    data = prepare_glyphs(training_glyphs(make("skeleton+fit"), cache=args.cache), s)
+    run = make(args.coarse or DEFAULT)
+    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
+    data = prepare_glyphs(training_glyphs(run, cache=cache), s)
     data = data[: -s.held_out]
     glyphs, found = [], []
     for g in data:

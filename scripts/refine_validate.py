@@ -20,13 +20,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("weights", help="the candidate's .safetensors (its .json card beside it)")
     ap.add_argument("--n", type=int, default=50)
-    ap.add_argument("--cache", default="runs/refine/coarse/skeleton+fit")
+    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
+    ap.add_argument(
+        "--cache",
+        default=None,
+        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's)",
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
     from pathlib import Path
 
     from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
     from calli.refine.infer import _glyph_mask, iou, load_policy, refine, unrefined
     from calli.refine.sac import training_glyphs
 
@@ -35,7 +41,9 @@ def main() -> None:
     tool = cand.tool
     ship = load_policy(tool)
     held_out = ship.card["settings"]["held_out"]
-    data = training_glyphs(make("skeleton+fit"), "train_1000", cache=args.cache)[-held_out:]
+    run = make(args.coarse or DEFAULT)
+    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
+    data = training_glyphs(run, "train_1000", cache=cache)[-held_out:]
     pick = np.linspace(0, len(data) - 1, min(args.n, len(data))).round().astype(int)
     cols = {"unrefined": [], "shipped": [], "shipped alone": [], "new": [], "new alone": []}
     for i in pick:

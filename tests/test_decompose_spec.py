@@ -36,7 +36,7 @@ def test_the_natural_order_is_implied():
     assert str(DecomposeSpec.parse("skeleton+fit+rules")) == "skeleton+fit"
     assert str(DecomposeSpec.parse("model+drawn")) == "model"
     assert DecomposeSpec.parse("model+rules").effective_order == "rules"
-    assert DecomposeSpec.parse(DEFAULT) == DecomposeSpec(order="learned")  # the default
+    assert DecomposeSpec.parse(DEFAULT) == DecomposeSpec("learned")  # the default
     assert DecomposeSpec() == DecomposeSpec.parse("skeleton+fit")  # the rules, fitted
 
 
@@ -95,6 +95,6 @@ def test_pipeline_twin_matches_the_decomposer():
 
     grey = read_image(YONG)
     a = pipeline.decompose(grey)
-    b = pipeline.decomposer("skeleton", fit=True, order="learned")(grey)  # the default
+    b = pipeline.decomposer("learned", fit=True)(grey)  # the default
     assert a.strokes == b.strokes
     assert np.isclose(a.provenance.ink_coverage, b.provenance.ink_coverage)

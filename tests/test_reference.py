@@ -110,7 +110,7 @@ def test_unknown_character_falls_back_silently(recwarn):
     assert s.provenance.method == DEFAULT
     assert s.extra["reference"]["fallback"] == "no reference"
     s = decompose(grey, None, fit=False)
-    assert s.provenance.method == "skeleton+learned"  # the default order, unfitted
+    assert s.provenance.method == "learned"  # the default, unfitted
     assert len(recwarn) == 0
 
 

@@ -136,8 +136,11 @@ def train_refine(
     ] = None,
     manifest: Annotated[str, typer.Option("--manifest", help="Training manifest.")] = "train_1000",
     coarse: Annotated[
-        str, typer.Option("--coarse", help="Decompose spec that gives the coarse strokes.")
-    ] = "skeleton+fit",
+        str | None,
+        typer.Option(
+            "--coarse", help="Decompose spec that gives the coarse strokes (default: the default)."
+        ),
+    ] = None,
     glyphs: Annotated[int | None, typer.Option("--glyphs", min=1, help="Use the first N.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     minutes: Annotated[float | None, typer.Option("--minutes", min=0.05)] = None,
@@ -158,7 +161,9 @@ def train_refine(
         )
         if steps:
             settings = replace(settings, total_steps=steps)
-        decomposer = make(coarse)
+        from calli.decompose.spec import DEFAULT
+
+        decomposer = make(coarse or DEFAULT)
         log(f"decomposing the {manifest} glyphs with {decomposer.spec} …")
         cache = out / "coarse" / decomposer.spec.name
         data = training_glyphs(decomposer, manifest, glyphs, cache=cache)

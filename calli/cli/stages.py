@@ -52,7 +52,7 @@ def decompose(
             help="skeleton (the rules), learned (segmentation learned from stroke data), model"
             " (the paper's unsupervised CNN-LSTM) or reference (known characters), or a whole"
             " spec such as skeleton+fit+rules or model:WEIGHTS  \\[default: reference for a"
-            " known character (--char, --font), else skeleton in the learned order]",
+            " known character (--char, --font), else learned]",
             show_default=False,
         ),
     ] = None,
@@ -72,9 +72,9 @@ def decompose(
         str | None,
         typer.Option(
             "--order",
-            help="rules (the writing rules), learned (the learned pairwise order; skeleton"
-            " strokes) or drawn (the model's own)  \\[default: learned for the default"
-            " method, else the method's own]",
+            help="rules (the writing rules), learned (the learned pairwise order) or drawn"
+            " (the model's own)  \\[default: the method's own: learned for learned, rules"
+            " for skeleton, drawn for model]",
         ),
     ] = None,
     char: Annotated[

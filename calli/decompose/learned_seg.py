@@ -132,7 +132,9 @@ def corner_features(pts, vs, k, arc, rule_cuts, r_med) -> np.ndarray:
 
     a, b = pts[vs[k]] - pts[vs[k - 1]], pts[vs[k + 1]] - pts[vs[k]]
     na, nb = np.hypot(*a) + 1e-9, np.hypot(*b) + 1e-9
-    turn = math.degrees(math.acos(float(np.clip(a @ b / (na * nb), -1, 1))))
+    # the products summed by hand, not ``a @ b``: a BLAS dot may fuse them (FMA) on one CPU and
+    # not on another, and the batched rows must equal these bit for bit
+    turn = math.degrees(math.acos(float(np.clip((a[0] * b[0] + a[1] * b[1]) / (na * nb), -1, 1))))
     cross = float(a[0] * b[1] - a[1] * b[0]) / (na * nb)
     classes = ("R", "D", "DL", "DR")
     ca, cb = direction_class(a), direction_class(b)

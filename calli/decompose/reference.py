@@ -29,8 +29,9 @@ takes only the geometry from the glyph, in the working canvas of
    the mean distance of the registered reference points to the skeleton (working px, 256 wide);
    ``crowding``: all strokes' drawn area over the area any of them draws. Below
    ``MIN_INK_COVERED`` or ``MIN_ON_INK``, or above ``MAX_RESIDUAL_PX`` or ``MAX_CROWDING``, the
-   glyph falls back to the skeleton method and ``extra["reference"]["fallback"]`` says why; so
-   does a character the data lacks (``"no reference"``), without a warning.
+   glyph falls back to the default method (``spec.DEFAULT_METHOD``) and
+   ``extra["reference"]["fallback"]`` says why; so does a character the data lacks (``"no
+   reference"``), without a warning.
 
 The thresholds were set on 40 ``train_5000`` characters rendered in each of AR PL KaitiM GB,
 AR PL UMing, Noto Serif CJK SC and Noto Sans CJK SC, each registered once with its own

@@ -9,12 +9,12 @@ The string form is ``METHOD[+fit][+ORDER][+SCRIPT][:WEIGHTS]``:
 * ``model+fit:path/to/weights.safetensors`` — another model's weights;
 * ``reference+fit`` — a known character's reference strokes (hanzi-writer-data) registered onto
   the glyph, in the reference's count and order (falls back to the default);
-* ``skeleton+fit+learned`` (the default) — the skeleton's strokes re-ordered by the learned
+* ``skeleton+fit+learned`` — the skeleton's strokes re-ordered by the learned
   pairwise order (:mod:`calli.decompose.learned`, trained on hanzi-writer-data; ``:WEIGHTS``
   names its file);
-* ``learned+fit`` — the skeleton's pieces joined and cut by learned decisions, in the learned
-  order (:mod:`calli.decompose.learned_seg`, trained on hanzi-writer-data); ``learned+fit+rules``
-  keeps the learned strokes in the rules' order;
+* ``learned+fit`` (the default) — the skeleton's pieces joined and cut by learned decisions,
+  in the learned order (:mod:`calli.decompose.learned_seg`, trained on hanzi-writer-data);
+  ``learned+fit+rules`` keeps the learned strokes in the rules' order;
 * ``skeleton+fit+latin`` — the skeleton read for one script (``hanzi``, ``latin``, ``other``;
   :mod:`calli.decompose.latin`); without one the script is ``auto``: the character's when it is
   known, else detected from the image.
@@ -45,12 +45,13 @@ LEARNED_ORDER = {"skeleton"}
 ORDERS = ("drawn", "rules", "learned")
 #: Scripts a decomposer can be told the glyph is in; "auto" detects it (the default).
 SCRIPTS = ("auto", "hanzi", "latin", "other")
-#: What a user gets without -m (and the reference method's fallback): the skeleton's strokes,
-#: fitted, in the learned order. It won on glyph-exact with the rules' geometry unchanged (CD,
-#: IoU); ``learned+fit`` gets more glyphs exactly right but draws a hair worse (docs/learned.md).
-DEFAULT_METHOD = "skeleton"
+#: What a user gets without -m (and the reference method's fallback): the learned segmentation
+#: and order, fitted. It wins on glyph-exact by far (61.5 % of kaiti200 against the rules'
+#: strokes in the learned order, 35 %) with CD and IoU within the issue's bar (0.66 px, 0.944;
+#: docs/learned.md).
+DEFAULT_METHOD = "learned"
 DEFAULT_ORDER = "learned"
-DEFAULT = f"{DEFAULT_METHOD}+fit+{DEFAULT_ORDER}"
+DEFAULT = f"{DEFAULT_METHOD}+fit"
 FORMS = (
     "METHOD[+fit][+rules|+drawn][+hanzi|+latin|+other][:WEIGHTS], e.g. skeleton+fit, "
     "model+fit+rules, skeleton+fit+latin"
