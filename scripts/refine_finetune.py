@@ -3,9 +3,10 @@
 The glyphs are training characters the shipped policies never trained on (the held-out tail of
 ``train_1000``, which training keeps for its evaluations), never benchmark characters: fine-
 tuning trains on the glyph it writes, so the glyphs here must be ones no figure is tuned on.
-Coarse strokes from the default decomposer (learned+fit; `--coarse` for another). For each glyph: refine() without
-fine-tuning, then with N steps (seeded), the wall time of the whole call and the IoU of both
-renderings with the glyph (refine keeps the fine-tuned result only when it is better).
+Coarse strokes from the default decomposer (learned+fit; ``--coarse`` for another). For each
+glyph: refine() without fine-tuning, then with N steps (seeded), the wall time of the whole call
+and the IoU of both renderings with the glyph (refine keeps the fine-tuned result only when it
+is better).
 
     python scripts/refine_finetune.py [--tools brush] [--steps 2000,20000] [--glyphs 3]
 """
