@@ -1,10 +1,12 @@
 """Known characters: how well the reference strokes land on fonts they were and were not drawn from.
 
 Usage: python scripts/reference_quality.py [--n 50] [--n-sets 0] [--workers 2] [--sheets DIR]
-       [--tune] [--only NAME ...] [--methods reference+fit skeleton+fit]
+       [--tune] [--only NAME ...] [--methods reference+fit learned+fit]
 
 Rows, each decomposed by ``reference+fit`` (the character given) and, for comparison, by the
-default ``skeleton+fit``, in a ``--workers`` process pool (ms/glyph = wall time / glyphs):
+default for an image, ``learned+fit`` (any spec with ``--methods``; before 22 Dec 2026 every
+other method was run as ``skeleton+fit`` whatever its name), in a ``--workers`` process pool
+(ms/glyph = wall time / glyphs):
 
 * ``kaiti200``: the Kaiti benchmark (GT = hanzi-writer medians, the font they were drawn on);
 * ``ukai-trad100``: traditional characters in AR PL UKai (GT likewise);
@@ -85,10 +87,10 @@ def _one(args: tuple[str, str, str]) -> dict:
 
     grey, glyph = _image(kind, char)
     t0 = time.perf_counter()
-    if method == "reference+fit":
-        s = make("reference+fit")(grey, source=f"{kind}:{char}", char=char)
+    if method.startswith("reference"):
+        s = make(method)(grey, source=f"{kind}:{char}", char=char)
     else:
-        s = make("skeleton+fit")(grey, source=f"{kind}:{char}")
+        s = make(method)(grey, source=f"{kind}:{char}")
     ms = (time.perf_counter() - t0) * 1000
     target = grey < 0.5
     pred = metrics.rasterise(s, target.shape) >= 0.5
@@ -123,9 +125,9 @@ def _decompose_only(args: tuple[str, str, str]) -> int:
     from calli.decompose.methods import make
 
     grey, _ = _image(kind, char)
-    if method == "reference+fit":
-        return len(make("reference+fit")(grey, char=char).strokes)
-    return len(make("skeleton+fit")(grey).strokes)
+    if method.startswith("reference"):
+        return len(make(method)(grey, char=char).strokes)
+    return len(make(method)(grey).strokes)
 
 
 def characters(kind: str, n: int, tune: bool, n_sets: int = 0) -> list[str]:
@@ -204,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tune", action="store_true")
     parser.add_argument("--speed", type=int, default=0, help="also time N glyphs, nothing else")
     parser.add_argument("--only", nargs="*")
-    parser.add_argument("--methods", nargs="*", default=["reference+fit", "skeleton+fit"])
+    parser.add_argument("--methods", nargs="*", default=["reference+fit", "learned+fit"])
     args = parser.parse_args(argv)
     kinds = ["kaiti200", "ukai-trad100", *FONTS]
     if args.tune:
