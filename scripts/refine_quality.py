@@ -1,7 +1,7 @@
 """Refinement quality per tool on a 50-glyph subset of the benchmark.
 
-For every glyph the coarse strokes come from the default decomposer, the skeleton with the fit
-(``skeleton+fit``, what ``calli decompose`` gives; ``--no-fit``: the skeleton alone). Each tool
+For every glyph the coarse strokes come from the default decomposer (``learned+fit``, what
+``calli decompose`` gives; ``--no-fit``: the same without the fit). Each tool
 then writes them twice: unrefined (calli.refine.infer.unrefined, the coarse strokes as they are,
 which is also the policy's zero action) and refined by the shipped policy. Both are
 rendered with calli.render.ink and compared with the glyph by IoU (coverage > 0.5 against

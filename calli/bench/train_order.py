@@ -6,11 +6,12 @@ model trains on), drawn in AR PL KaitiM GB, and in AR PL UKai where the renderin
 hanzi-writer-data outlines by IoU ≥ 0.97 (so the medians were drawn on that very font). Each
 render is augmented (a random affine map applied to the image and the medians alike, stroke
 width jitter by a 3×3 min/max filter, contrast, blur, noise). Every character gives three
-glyphs' strokes: the rules' skeleton (``skeleton+fit``, the default's strokes), the learned
-segmentation (``learned+fit+rules``), each on its own augmented render, and the GT medians
-themselves under an affine map, put in the rules' order. Decomposed strokes are matched
-one-to-one to the GT medians (:func:`calli.bench.percharacter.match`); every pair of matched
-strokes gives a label: which one the GT writes first.
+glyphs' strokes: the rules' skeleton (``skeleton+fit``, the default's strokes when order-v3
+was trained), the learned segmentation (``learned+fit+rules``), each on its own augmented
+render, and the GT medians themselves under an affine map, put in the rules' order.
+Decomposed strokes are matched one-to-one to the GT medians
+(:func:`calli.bench.percharacter.match`); every pair of matched strokes gives a label: which
+one the GT writes first.
 
 The raw strokes are kept (``raw-K.safetensors``, one per ``CHUNK`` characters, resumed chunk by
 chunk), so the features of :func:`calli.decompose.learned.features` are computed from

@@ -91,7 +91,7 @@ def train_order(
     seed: Annotated[int, typer.Option("--seed")] = 0,
     resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
 ) -> None:
-    """Train the learned stroke order (skeleton+fit+learned) on hanzi-writer-data medians."""
+    """Train the learned stroke order (the +learned of every spec) on hanzi-writer-data medians."""
     with handled():
         from dataclasses import replace
 

@@ -203,7 +203,7 @@ def training_glyphs(
     """Coarse strokes of the manifest's glyphs, as a decomposer gives them.
 
     Training never sees ground-truth medians: each character is rendered from the font and
-    decomposed by ``decompose(grey) -> Strokes`` (the shipped policies: skeleton+fit).
+    decomposed by ``decompose(grey) -> Strokes`` (the shipped policies: learned+fit, the default).
     Results are cached as calli.strokes files in ``cache`` (default: none).
     """
     from calli.fonts import render_char
