@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -331,15 +331,44 @@ def _threads_for_fork(n: int) -> Iterator[None]:
 def _pool_chunks(
     spec: Spec, chunks: list[list[Job]], workers: int
 ) -> Iterator[tuple[int, list[Result]]]:
-    """Chunks on a local process pool, as they finish: (chunk index, results).
+    """Chunks on a local pool of ``workers`` processes, as they finish: (chunk index, results).
 
-    One chunk per worker is in flight. When a worker dies the pool breaks for every chunk in
-    it; those go to a fresh pool and run there alone, one after another, so that a chunk
-    which kills its worker ``TRIES`` times is the one listed as failed. Each worker gets its
-    share of the cores' native threads (:func:`worker_threads`).
+    Each worker has its own pipe to this process and runs one chunk at a time, so a worker that
+    dies takes only its own chunk with it, whatever it was doing (even halfway through sending
+    a result, where a shared result queue would stall every worker): the chunk goes back to the
+    front of the queue and a fresh worker takes the dead one's place. A chunk whose worker dies
+    ``TRIES`` times is the one listed as failed. Each worker gets its share of the cores'
+    native threads (:func:`worker_threads`).
     """
     with _threads_for_fork(worker_threads(workers)):
         yield from _pool_chunks_forked(spec, chunks, workers)
+
+
+@dataclass(eq=False)
+class _Worker:
+    process: object  # multiprocessing.Process
+    conn: object  # this process's end of its pipe (multiprocessing.connection.Connection)
+    chunk: int | None = None  # the chunk it runs, if any
+
+
+def _worker_main(conn, spec: Spec, others: list) -> None:
+    """A pool worker: chunk indices and jobs in, results out, until told to stop (None) or the
+    driver goes away."""
+    for other in others:  # the driver's ends of the other workers' pipes, inherited by fork
+        other.close()
+    _quiet_worker()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        try:
+            out = ("ok", decompose_chunk(spec, msg))
+        except Exception as e:  # a bug, not a bad glyph (those come back as results): re-raised
+            out = ("error", e)
+        conn.send(out)
 
 
 def _pool_chunks_forked(
@@ -347,52 +376,77 @@ def _pool_chunks_forked(
 ) -> Iterator[tuple[int, list[Result]]]:
     import multiprocessing as mp
     from collections import deque
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
+    from multiprocessing.connection import wait
 
     ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-    fresh, retry = deque(range(len(chunks))), deque()
+    queue = deque(range(len(chunks)))
     tries = dict.fromkeys(range(len(chunks)), 0)
-    while fresh or retry:
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker)
-        running: dict = {}
-        broken: list[int] = []
-        try:
-            while (fresh or retry or running) and not broken:
-                if retry and not running:
-                    queue, room = retry, 1
-                else:
-                    queue, room = (fresh, workers) if not retry else (fresh, 0)
-                while queue and len(running) < room:
+    pool: list[_Worker] = []
+
+    def start() -> _Worker:
+        mine, theirs = ctx.Pipe()
+        proc = ctx.Process(
+            target=_worker_main, args=(theirs, spec, [w.conn for w in pool]), daemon=True
+        )
+        proc.start()
+        theirs.close()  # only the worker holds its end: its death is an EOF here
+        worker = _Worker(proc, mine)
+        pool.append(worker)
+        return worker
+
+    def bury(worker: _Worker) -> None:
+        pool.remove(worker)
+        worker.conn.close()
+        worker.process.join(5)
+        if worker.process.is_alive():
+            worker.process.kill()
+            worker.process.join(5)
+
+    try:
+        for _ in range(min(workers, len(chunks))):
+            start()
+        while queue or any(w.chunk is not None for w in pool):
+            for worker in pool:
+                if worker.chunk is None and queue:
                     i = queue.popleft()
-                    tries[i] += 1
-                    running[pool.submit(decompose_chunk, spec, chunks[i])] = i
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for f in done:
-                    i = running.pop(f)
                     try:
-                        results = f.result()
-                    except BrokenProcessPool:
-                        broken.append(i)
+                        worker.conn.send(chunks[i])
+                    except OSError:  # it died idle: the chunk never ran
+                        queue.appendleft(i)
                         continue
-                    yield i, results
-            if broken:  # the rest of the pool's chunks end soon: finished, or broken too
-                for f in wait(running).done:
-                    i = running.pop(f)
-                    try:
-                        yield i, f.result()
-                    except BrokenProcessPool:
-                        broken.append(i)
-        except BaseException:  # Ctrl-C above all: stop the workers now, not after their chunk
-            pool.shutdown(wait=False, cancel_futures=True)
-            for child in mp.active_children():
-                child.terminate()
-                child.join(1)
-            raise
-        pool.shutdown(wait=True)
-        for i in broken:
-            if tries[i] < TRIES:
-                retry.append(i)
-            else:
-                why = f"the worker process died ({TRIES} tries)"
-                yield i, [(k, None, why) for k in range(len(chunks[i]))]
+                    worker.chunk = i
+                    tries[i] += 1
+            busy = [w for w in pool if w.chunk is not None]
+            ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+            for worker in busy:
+                if worker.conn not in ready and worker.process.sentinel not in ready:
+                    continue
+                i, worker.chunk = worker.chunk, None
+                try:
+                    kind, value = worker.conn.recv()
+                except (EOFError, OSError):  # it died, perhaps halfway through sending
+                    bury(worker)
+                    start()
+                    if tries[i] < TRIES:
+                        queue.appendleft(i)
+                    else:
+                        why = f"the worker process died ({TRIES} tries)"
+                        yield i, [(k, None, why) for k in range(len(chunks[i]))]
+                    continue
+                if kind == "error":
+                    raise value
+                yield i, value
+            for worker in [w for w in pool if w.chunk is None and not w.process.is_alive()]:
+                bury(worker)  # died idle: replaced while work is left
+                if queue:
+                    start()
+    except BaseException:  # Ctrl-C above all, or closed early: stop the workers now
+        for worker in pool:
+            worker.process.kill()
+        raise
+    finally:
+        for worker in list(pool):
+            if worker.process.is_alive():
+                with suppress(OSError):
+                    worker.conn.send(None)
+            bury(worker)

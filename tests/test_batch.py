@@ -5,6 +5,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import struct
+from multiprocessing.connection import Connection
 from pathlib import Path
 
 import pytest
@@ -107,6 +109,51 @@ def test_a_chunk_that_kills_its_worker_every_time_fails_alone(tmp_path, monkeypa
         _POISON.clear()
     assert len(report.done) == 3
     assert report.failed == [(poison, f"the worker process died ({batch.TRIES} tries)")]
+
+
+_DYING: list[bool] = []
+_REAL_SEND = Connection._send_bytes
+
+
+def _dying_chunk(spec, jobs, images=None):
+    """decompose_chunk, except that the worker of the poison glyph's chunk will die halfway
+    through sending its result."""
+    if any(j.name in _POISON for j in jobs):
+        _DYING.append(True)
+    return _REAL_CHUNK(spec, jobs, images)
+
+
+def _half_send(self, buf):
+    """Connection._send_bytes in a dying worker: the length of the whole message, a part of
+    it, and death (as a kill or an out-of-memory stop mid-write leaves a pipe)."""
+    if _DYING:
+        self._send(struct.pack("!i", len(buf)) + bytes(buf[: len(buf) // 3]))
+        os._exit(1)
+    return _REAL_SEND(self, buf)
+
+
+def test_a_worker_that_dies_halfway_through_sending_a_result_stalls_nothing(tmp_path, monkeypatch):
+    src = _glyphs(tmp_path, 6)
+    poison = str(sorted(src.glob("*.png"))[2])
+    monkeypatch.setattr(batch, "decompose_chunk", _dying_chunk)  # the forked workers see both
+    monkeypatch.setattr(Connection, "_send_bytes", _half_send)
+    monkeypatch.setattr(batch, "CHUNK", 1)
+    _POISON[:] = [poison]
+
+    def stalled(*_):
+        raise TimeoutError("the batch stalled on a worker that died mid-send")
+
+    old = signal.signal(signal.SIGALRM, stalled)
+    signal.alarm(120)  # a stall fails the test instead of hanging the suite
+    try:
+        report = run_batch(image_jobs([src], tmp_path / "out"), "skeleton", workers=2)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+        _POISON.clear()
+    assert len(report.done) == 5
+    assert report.failed == [(poison, f"the worker process died ({batch.TRIES} tries)")]
+    assert not mp.active_children()
 
 
 @pytest.mark.parametrize("workers", [1, 2])
