@@ -383,16 +383,14 @@ def _pool_chunks_forked(
     tries = dict.fromkeys(range(len(chunks)), 0)
     pool: list[_Worker] = []
 
-    def start() -> _Worker:
+    def start() -> None:
         mine, theirs = ctx.Pipe()
         proc = ctx.Process(
             target=_worker_main, args=(theirs, spec, [w.conn for w in pool]), daemon=True
         )
         proc.start()
         theirs.close()  # only the worker holds its end: its death is an EOF here
-        worker = _Worker(proc, mine)
-        pool.append(worker)
-        return worker
+        pool.append(_Worker(proc, mine))
 
     def bury(worker: _Worker) -> None:
         pool.remove(worker)
@@ -426,12 +424,13 @@ def _pool_chunks_forked(
                     kind, value = worker.conn.recv()
                 except (EOFError, OSError):  # it died, perhaps halfway through sending
                     bury(worker)
-                    start()
                     if tries[i] < TRIES:
                         queue.appendleft(i)
                     else:
                         why = f"the worker process died ({TRIES} tries)"
                         yield i, [(k, None, why) for k in range(len(chunks[i]))]
+                    if queue:  # a fresh worker in its place while work is left
+                        start()
                     continue
                 if kind == "error":
                     raise value

@@ -87,10 +87,8 @@ def _one(args: tuple[str, str, str]) -> dict:
 
     grey, glyph = _image(kind, char)
     t0 = time.perf_counter()
-    if method.startswith("reference"):
-        s = make(method)(grey, source=f"{kind}:{char}", char=char)
-    else:
-        s = make(method)(grey, source=f"{kind}:{char}")
+    known = char if method.startswith("reference") else None  # only the lookup is told
+    s = make(method)(grey, source=f"{kind}:{char}", char=known)
     ms = (time.perf_counter() - t0) * 1000
     target = grey < 0.5
     pred = metrics.rasterise(s, target.shape) >= 0.5
@@ -125,9 +123,7 @@ def _decompose_only(args: tuple[str, str, str]) -> int:
     from calli.decompose.methods import make
 
     grey, _ = _image(kind, char)
-    if method.startswith("reference"):
-        return len(make(method)(grey, char=char).strokes)
-    return len(make(method)(grey).strokes)
+    return len(make(method)(grey, char=char if method.startswith("reference") else None).strokes)
 
 
 def characters(kind: str, n: int, tune: bool, n_sets: int = 0) -> list[str]:

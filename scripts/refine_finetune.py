@@ -15,9 +15,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from refine_quality import add_coarse_options, coarse_training_glyphs
 
 
 def main() -> None:
@@ -26,28 +31,17 @@ def main() -> None:
     ap.add_argument("--steps", default="2000,20000")
     ap.add_argument("--glyphs", type=int, default=3)
     ap.add_argument("--weights-dir", default=None, help="folder with refine-{tool}.safetensors")
-    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
-    ap.add_argument(
-        "--cache",
-        default=None,
-        help="the coarse strokes calli train refine cached (default: runs/refine/coarse/SPEC; "
-        "decomposed again where missing)",
-    )
+    add_coarse_options(ap)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
     import torch
 
     torch.set_num_threads(1)
-    from calli.decompose.methods import make
-    from calli.decompose.spec import DEFAULT
     from calli.refine.infer import _glyph_mask, iou, load_policy, refine
-    from calli.refine.sac import training_glyphs
 
     held_out = load_policy("brush").card["settings"]["held_out"]
-    run = make(args.coarse or DEFAULT)
-    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
-    data = training_glyphs(run, "train_1000", cache=cache)[-held_out:]
+    data = coarse_training_glyphs(args)[-held_out:]
     pick = np.linspace(0, len(data) - 1, args.glyphs).round().astype(int)
     glyphs = [data[i] for i in pick]
     rows = []

@@ -18,9 +18,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from refine_quality import add_coarse_options, coarse_training_glyphs
 
 DIMS = {
     "brush": ("along", "across", "size"),
@@ -34,29 +39,19 @@ def main() -> None:
     ap.add_argument("--tools", default="brush,fude")
     ap.add_argument("--glyphs", type=int, default=8)
     ap.add_argument("--knots", default="1,2,3,5,9,0", help="K per stroke; 0: every point")
-    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
-    ap.add_argument(
-        "--cache",
-        default=None,
-        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's)",
-    )
+    add_coarse_options(ap)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
-    from calli.decompose.methods import make
-    from calli.decompose.spec import DEFAULT
     from calli.geometry import join_false_breaks
     from calli.refine.choose import Writing
     from calli.refine.glyphs import Glyph, trim_off_ink
     from calli.refine.imitate import LEVELS, residual_poses
     from calli.refine.infer import _glyph_mask, load_policy
-    from calli.refine.sac import training_glyphs
     from calli.refine.writer import StrokeWriter
 
     held_out = load_policy("brush").card["settings"]["held_out"]
-    run = make(args.coarse or DEFAULT)
-    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
-    data = training_glyphs(run, "train_1000", cache=cache)[-held_out:]
+    data = coarse_training_glyphs(args)[-held_out:]
     pick = np.linspace(0, len(data) - 1, args.glyphs).round().astype(int)
     knots = [int(k) for k in args.knots.split(",")]
     rows = []

@@ -34,6 +34,30 @@ def subset(glyphs: list, n: int) -> list:
     return [glyphs[i] for i in idx]
 
 
+def add_coarse_options(ap: argparse.ArgumentParser) -> None:
+    """``--coarse`` and ``--cache``: which strokes the training glyphs get, and where they are
+    cached (by default where ``calli train refine`` caches them)."""
+    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
+    ap.add_argument(
+        "--cache",
+        default=None,
+        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's;"
+        " decomposed again where missing)",
+    )
+
+
+def coarse_training_glyphs(args: argparse.Namespace) -> list:
+    """The train_1000 glyphs with coarse strokes from ``args.coarse`` (default: the default
+    decomposer), through the cache :func:`add_coarse_options` names."""
+    from calli.decompose.methods import make
+    from calli.decompose.spec import DEFAULT
+    from calli.refine.sac import training_glyphs
+
+    run = make(args.coarse or DEFAULT)
+    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
+    return training_glyphs(run, "train_1000", cache=cache)
+
+
 def docs_images(folder: str, image: str | None = None, weights_dir: str | None = None) -> None:
     """The same glyph (永 by default) written unrefined and refined by each tool, side by side."""
     from pathlib import Path

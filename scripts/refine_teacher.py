@@ -19,8 +19,13 @@ calli.refine.imitate.searched_examples), matches them to their training glyphs, 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from refine_quality import add_coarse_options, coarse_training_glyphs
 
 STATE = ["h", "r", "l", "θrel", "ρ", "δa", "δx", "vx", "vy", "w", "d", "lag", "δr", "δθ"]
 
@@ -30,12 +35,7 @@ def main() -> None:
     ap.add_argument("--tool", default="fude")
     ap.add_argument("--searched", required=True, help="a run's TOOL/searched folder")
     ap.add_argument("--knots", type=int, default=9)
-    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
-    ap.add_argument(
-        "--cache",
-        default=None,
-        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's)",
-    )
+    add_coarse_options(ap)
     ap.add_argument("--fit-steps", type=int, default=3000)
     ap.add_argument(
         "--hide",
@@ -45,21 +45,15 @@ def main() -> None:
     )
     args = ap.parse_args()
 
-    from pathlib import Path
-
-    from calli.decompose.methods import make
-    from calli.decompose.spec import DEFAULT
     from calli.refine.choose import Writing
     from calli.refine.glyphs import trim_off_ink
     from calli.refine.imitate import _cache_file, gather, residual_poses
-    from calli.refine.sac import prepare_glyphs, shipped_settings, training_glyphs
+    from calli.refine.sac import prepare_glyphs, shipped_settings
     from calli.refine.writer import StrokeWriter
 
     s = shipped_settings(args.tool)
     kw = {"max_offset": s.max_offset, "size_offset": s.size_offset}
-    run = make(args.coarse or DEFAULT)
-    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
-    data = prepare_glyphs(training_glyphs(run, cache=cache), s)
+    data = prepare_glyphs(coarse_training_glyphs(args), s)
     data = data[: -s.held_out]
     glyphs, found = [], []
     for g in data:

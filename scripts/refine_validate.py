@@ -12,38 +12,31 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from refine_quality import add_coarse_options, coarse_training_glyphs
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("weights", help="the candidate's .safetensors (its .json card beside it)")
     ap.add_argument("--n", type=int, default=50)
-    ap.add_argument("--coarse", default=None, help="coarse strokes' spec (default: the default)")
-    ap.add_argument(
-        "--cache",
-        default=None,
-        help="the coarse strokes' cache (default: runs/refine/coarse/SPEC, calli train refine's)",
-    )
+    add_coarse_options(ap)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
-    from pathlib import Path
-
-    from calli.decompose.methods import make
-    from calli.decompose.spec import DEFAULT
     from calli.refine.infer import _glyph_mask, iou, load_policy, refine, unrefined
-    from calli.refine.sac import training_glyphs
 
     card = json.loads(Path(args.weights).with_suffix(".json").read_text())
     cand = load_policy(card["tool"], args.weights)
     tool = cand.tool
     ship = load_policy(tool)
     held_out = ship.card["settings"]["held_out"]
-    run = make(args.coarse or DEFAULT)
-    cache = args.cache or f"runs/refine/coarse/{run.spec.name}"
-    data = training_glyphs(run, "train_1000", cache=cache)[-held_out:]
+    data = coarse_training_glyphs(args)[-held_out:]
     pick = np.linspace(0, len(data) - 1, min(args.n, len(data))).round().astype(int)
     cols = {"unrefined": [], "shipped": [], "shipped alone": [], "new": [], "new alone": []}
     for i in pick:
