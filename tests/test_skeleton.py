@@ -98,6 +98,25 @@ def test_empty_mask_gives_no_strokes():
     assert decompose_skeleton(np.zeros((32, 32), bool)) == ()
 
 
+def test_a_speck_whose_skeleton_is_a_tiny_ring_gives_no_strokes_and_no_error():
+    # a 46-px speck of missing ink the ink guarantee once passed here: its skeleton is a
+    # 6-pixel ring with no chain to trace, so there was nothing for the rules to order
+    rows = [
+        "....#......",
+        "...###.....",
+        "...####....",
+        "..#######..",
+        ".########..",
+        "########...",
+        "#######....",
+        "#####......",
+        ".###.......",
+    ]
+    mask = np.zeros((64, 64), bool)
+    mask[20:29, 20:31] = [[c == "#" for c in r] for r in rows]
+    assert decompose_skeleton(mask) == ()
+
+
 def test_strokes_cover_the_ink():
     m = plus()
     from calli.formats import Strokes

@@ -163,6 +163,8 @@ def order_strokes(polys: list[np.ndarray], height: float) -> list[np.ndarray]:
     ``CUT_TOL``·height of overlap) splits top from bottom, else a vertical one left from right;
     strokes that no line separates are ordered by :func:`_bands`.
     """
+    if len(polys) < 2:  # nothing to order (and no lines to count)
+        return list(polys)
     tol = CUT_TOL * height
     counts = line_counts([resample_polyline(p, 1.0) for p in polys])
 
