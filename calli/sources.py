@@ -44,6 +44,28 @@ FONTS: dict[str, FontSpec] = {
         "usr/share/fonts/truetype/arphic/ukai.ttc",
         "AR PL UKai CN",
     ),
+    # print faces: the learned segmentation also trains on them (labels registered onto them
+    # from hanzi-writer-data, :mod:`calli.bench.train_seg`)
+    "uming": FontSpec(
+        "fonts-arphic-uming",
+        "0.2.20080216.2-11",
+        "usr/share/fonts/truetype/arphic/uming.ttc",
+        "AR PL UMing CN",
+    ),
+    "noto-serif": FontSpec(
+        "fonts-noto-cjk",
+        "1:20220127+repack1-1",
+        "usr/share/fonts/opentype/noto/NotoSerifCJK-Regular.ttc",
+        "Noto Serif CJK SC",
+        2,
+    ),
+    "noto-sans": FontSpec(
+        "fonts-noto-cjk",
+        "1:20220127+repack1-1",
+        "usr/share/fonts/opentype/noto/NotoSansCJK-Regular.ttc",
+        "Noto Sans CJK SC",
+        2,
+    ),
 }
 
 
@@ -80,10 +102,7 @@ def ensure_deb(package: str, version: str) -> Path:
     debs.mkdir(parents=True, exist_ok=True)
     hint = "run `apt-get update` first, and check the network"
     _run(["apt-get", "download", f"{package}={version}"], debs, hint)
-    found = sorted(debs.glob(f"{package}_*.deb"))
-    deb = next(
-        (d for d in found if d.name.startswith(f"{package}_{version.split(':')[-1]}_")), None
-    )
+    deb = downloaded_deb(sorted(debs.glob(f"{package}_*.deb")), package, version)
     if deb is None:
         raise CalliError(f"apt-get download {package}={version} wrote no .deb into {debs}")
     tmp = Path(tempfile.mkdtemp(prefix=f".{package}.", dir=debs))
@@ -92,6 +111,13 @@ def ensure_deb(package: str, version: str) -> Path:
     tmp.rename(root)
     stamp.write_text(deb.name + "\n")
     return root
+
+
+def downloaded_deb(found: list[Path], package: str, version: str) -> Path | None:
+    """The file of ``found`` that ``apt-get download package=version`` wrote, or None: apt
+    names it with the version's epoch URL-encoded (``fonts-noto-cjk_1%3a20220127…``)."""
+    names = {f"{package}_{v}_" for v in (version.replace(":", "%3a"), version.split(":")[-1])}
+    return next((d for d in found if any(d.name.startswith(n) for n in names)), None)
 
 
 def ensure_npm(package: str, version: str) -> Path:
@@ -126,7 +152,8 @@ def font_spec(name: str) -> FontSpec:
 
 
 def ensure_font(name: str = "kaiti") -> Path:
-    """The font file of "kaiti" (AR PL KaitiM GB) or "ukai" (AR PL UKai), fetched once."""
+    """The font file of a face of :data:`FONTS` ("kaiti": AR PL KaitiM GB, "ukai": AR PL UKai,
+    and the print faces), fetched once."""
     spec = font_spec(name)
     path = ensure_deb(spec.package, spec.version) / spec.path
     if not path.is_file():

@@ -173,6 +173,20 @@ def test_missing_client_is_one_clear_line(tmp_path, monkeypatch):
         sources._run(["calli-no-such-tool-xyz"], tmp_path, "hint")
 
 
+def test_a_downloaded_deb_is_found_with_or_without_its_epoch():
+    from pathlib import Path
+
+    from calli.sources import downloaded_deb
+
+    noto = Path("fonts-noto-cjk_1%3a20220127+repack1-1_all.deb")  # as apt-get names it
+    kai = Path("fonts-arphic-gkai00mp_2.11-16_all.deb")
+    other = Path("fonts-noto-cjk_1%3a20240101-1_all.deb")
+    found = [other, noto, kai]
+    assert downloaded_deb(found, "fonts-noto-cjk", "1:20220127+repack1-1") == noto
+    assert downloaded_deb(found, "fonts-arphic-gkai00mp", "2.11-16") == kai
+    assert downloaded_deb(found, "fonts-arphic-gkai00mp", "2.11-17") is None
+
+
 @pytest.mark.skipif(
     not os.environ.get("CALLI_BENCH_REBUILD"),
     reason="set CALLI_BENCH_REBUILD=1 (needs apt-get and npm, or a filled cache)",
