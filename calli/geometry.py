@@ -6,11 +6,12 @@ Arrays of segments are (N, 8): x0, y0, x1, y1, x2, y2, w0, w1 (px, full widths).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace as dc_replace
 
 import numpy as np
 
-from calli.formats import Segment, Stroke, Strokes
+from calli.formats import Canvas, Segment, Stroke, Strokes
 
 
 def quad_bezier(p0, p1, p2, t):
@@ -328,6 +329,36 @@ def stroke_masks(
         _stamp(crop, x - (x0 << STAMP_SHIFT), y - (y0 << STAMP_SHIFT), r)
         out.append(((slice(y0, y1), slice(x0, x1)), crop > 0))
     return out
+
+
+class StrokePixels:
+    """:func:`stroke_masks` remembered stroke by stroke, for one canvas shape.
+
+    The finish asks for the pixels of mostly the same strokes several times over (prune, the ink
+    guarantee, the coverage); each stroke is stamped once, the first time it is asked for.
+    Strokes are frozen, so they are keyed by value: an equal stroke has the same discs, hence
+    the same pixels (a stroke's discs depend on it alone, not on the strokes stamped with it).
+    """
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
+        self._crops: dict[Stroke, tuple[tuple[slice, slice], np.ndarray]] = {}
+
+    def crops(self, strokes: Sequence[Stroke]) -> list[tuple[tuple[slice, slice], np.ndarray]]:
+        """:func:`stroke_masks` of ``strokes`` on this shape: per stroke ((rows, columns), crop)."""
+        new = [s for s in dict.fromkeys(strokes) if s not in self._crops]
+        if new:
+            h, w = self.shape
+            done = stroke_masks(Strokes(Canvas(w, h), tuple(new)), self.shape)
+            self._crops.update(zip(new, done, strict=True))
+        return [self._crops[s] for s in strokes]
+
+    def mask(self, strokes: Sequence[Stroke]) -> np.ndarray:
+        """:func:`strokes_mask` of ``strokes`` on this shape: the union of their crops."""
+        out = np.zeros(self.shape, bool)
+        for box, crop in self.crops(strokes):
+            out[box] |= crop
+        return out
 
 
 def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:

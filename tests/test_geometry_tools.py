@@ -174,6 +174,28 @@ def test_stroke_masks_are_each_stroke_stamped_alone_cut_to_its_box():
     assert np.array_equal(union, G.strokes_mask(doc)) and union.any()
 
 
+def test_stroke_pixels_stamp_each_stroke_once_and_give_what_the_functions_give():
+    from calli.formats import Canvas, Strokes
+
+    rng = np.random.default_rng(4)
+    strokes = [
+        G.polyline_to_stroke(rng.uniform(-20, 140, (4, 2)), np.full(4, rng.uniform(1, 30)))
+        for _ in range(8)
+    ]
+    pixels = G.StrokePixels((100, 120))
+    first = pixels.crops(strokes[:5])
+    again = pixels.crops([strokes[4], *strokes])  # four known, three new, one twice
+    assert again[0] is first[4] and again[1] is first[0]
+    for (box, crop), (box2, crop2) in zip(
+        again[1:], G.stroke_masks(Strokes(Canvas(120, 100), tuple(strokes))), strict=True
+    ):
+        assert box == box2 and np.array_equal(crop, crop2)
+    assert np.array_equal(
+        pixels.mask(strokes[2:]), G.strokes_mask(Strokes(Canvas(120, 100), tuple(strokes[2:])))
+    )
+    assert not pixels.mask([]).any()
+
+
 def test_sample_strokes_is_sample_stroke_of_each_bit_for_bit():
     rng = np.random.default_rng(5)
     strokes = [G.polyline_to_stroke(rng.uniform(0, 99, (k, 2)), np.full(k, 6.0)) for k in (2, 5, 9)]

@@ -38,14 +38,13 @@ from calli.decompose.preprocess import Prepared, map_strokes_back
 from calli.decompose.spec import DecomposeSpec
 from calli.formats import Canvas, Provenance, Stroke, Strokes, encode_glyph
 from calli.geometry import (
+    StrokePixels,
     bridge,
     end_direction,
     ink_distance,
     join_false_breaks,
     sample_stroke,
     sample_strokes,
-    stroke_masks,
-    strokes_mask,
 )
 
 #: Uncovered ink in connected pieces at least this large (working px, after a 1-px opening that
@@ -72,20 +71,28 @@ class FinishRecipe:
     fit_corners: bool = True  # fit sharp corners as piece ends (hanzi; a pen's cusps: False)
 
 
-def ink_coverage(strokes: Strokes, mask: np.ndarray) -> float:
-    """Share of the glyph's ink pixels that the strokes draw."""
+def ink_coverage(strokes: Strokes, mask: np.ndarray, pixels: StrokePixels | None = None) -> float:
+    """Share of the glyph's ink pixels that the strokes draw (``pixels``: the strokes' pixels
+    stamped so far, on the mask's shape, to reuse)."""
     n = int(mask.sum())
-    return float((strokes_mask(strokes, mask.shape) & mask).sum() / n) if n else 1.0
+    drawn = (pixels or StrokePixels(mask.shape)).mask(strokes.strokes)
+    return float((drawn & mask).sum() / n) if n else 1.0
 
 
-def prune(strokes: list[Stroke], mask: np.ndarray, min_px: int, join: bool = False) -> list[Stroke]:
+def prune(
+    strokes: list[Stroke],
+    mask: np.ndarray,
+    min_px: int,
+    join: bool = False,
+    pixels: StrokePixels | None = None,
+) -> list[Stroke]:
     """Drop strokes that add fewer than ``min_px`` glyph pixels no other stroke draws.
 
     Smallest contribution first, one at a time, so two overlapping strokes never both go.
     With ``join``, a dropped stroke that continues a kept one (:func:`_continue`) lengthens it.
+    ``pixels``: the strokes' pixels stamped so far, on the mask's shape (it learns these).
     """
-    h, w = mask.shape
-    crops = stroke_masks(Strokes(Canvas(w, h), tuple(strokes)), mask.shape)
+    crops = (pixels or StrokePixels(mask.shape)).crops(strokes)
     ink = [(box, crop & mask[box]) for box, crop in crops]
     count = np.zeros(mask.shape, np.int32)
     for box, m in ink:
@@ -122,15 +129,16 @@ def missing_ink(
     min_px: int = GUARANTEE_PX,
     reach_px: float = GUARANTEE_REACH_PX,
     ratio: float = GUARANTEE_RATIO,
+    pixels: StrokePixels | None = None,
 ) -> np.ndarray:
     """Glyph ink no stroke covers, in connected pieces of at least ``min_px`` that reach
     farther than ``reach_px`` and ``ratio`` × the ink's radius from the drawn pixels:
-    (H, W) bool."""
+    (H, W) bool. ``pixels``: the strokes' pixels stamped so far, on the mask's shape."""
     import cv2
 
     from calli.pixels import labels
 
-    drawn = strokes_mask(strokes, mask.shape) if strokes.strokes else np.zeros_like(mask)
+    drawn = (pixels or StrokePixels(mask.shape)).mask(strokes.strokes)
     missing = (mask & ~drawn).astype(np.uint8)
     core = cv2.morphologyEx(missing, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     lab, size = labels(core, 8)
@@ -222,17 +230,22 @@ def _continue(strokes: list[Stroke], piece: Stroke) -> bool:
 
 
 def guarantee_ink(
-    work: Strokes, mask: np.ndarray, min_px: int = GUARANTEE_PX, add: bool = True
+    work: Strokes,
+    mask: np.ndarray,
+    min_px: int = GUARANTEE_PX,
+    add: bool = True,
+    pixels: StrokePixels | None = None,
 ) -> Strokes:
     """``work`` plus skeleton strokes for every piece of ink it leaves uncovered (see module).
 
     A piece that continues one of the strokes (from one of its ends, the same way) lengthens
     that stroke; the others become strokes of their own, placed by the writing rules (unless
-    ``add`` is False: a method whose stroke count is known keeps it).
+    ``add`` is False: a method whose stroke count is known keeps it). ``pixels``: the strokes'
+    pixels stamped so far, on the mask's shape.
     """
     from calli.decompose.skeleton import decompose_skeleton
 
-    missing = missing_ink(work, mask, min_px)
+    missing = missing_ink(work, mask, min_px, pixels=pixels)
     if not missing.any():
         return work
     pieces = [s for s in decompose_skeleton(missing) if s.segments]
@@ -263,21 +276,22 @@ def finish(
     from calli.decompose.fit_corners import fit_pieces
 
     mask = prep.mask
+    pixels = StrokePixels(mask.shape)  # prune, the guarantee and the coverage share stamps
     strokes = list(proposed)
     if recipe.snap and strokes:
         dt = ink_distance(mask)
         strokes = [t for t in snap_to_axis(strokes, mask, dt) if t is not None]
     if recipe.prune_px and strokes:
-        strokes = prune(strokes, mask, recipe.prune_px, recipe.prune_continue)
+        strokes = prune(strokes, mask, recipe.prune_px, recipe.prune_continue, pixels)
     work = Strokes(Canvas(mask.shape[1], mask.shape[0]), tuple(strokes))
     if recipe.join:
         work = join_false_breaks(work, mask)
-    work = guarantee_ink(work, mask, add=recipe.add_strokes)
+    work = guarantee_ink(work, mask, add=recipe.add_strokes, pixels=pixels)
     if spec.fit and not recipe.fitted:
         work = fit_pieces(work, mask) if recipe.fit_corners else fit_strokes(work, mask)
     if spec.order == "rules":
         work = by_rules(work)
-    coverage = ink_coverage(work, mask)
+    coverage = ink_coverage(work, mask, pixels)
     out = map_strokes_back(work, prep.transform, prep.canvas)
     return replace(
         out,
