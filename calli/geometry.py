@@ -354,10 +354,19 @@ class StrokePixels:
         return [self._crops[s] for s in strokes]
 
     def mask(self, strokes: Sequence[Stroke]) -> np.ndarray:
-        """:func:`strokes_mask` of ``strokes`` on this shape: the union of their crops."""
-        out = np.zeros(self.shape, bool)
-        for box, crop in self.crops(strokes):
-            out[box] |= crop
+        """:func:`strokes_mask` of ``strokes`` on this shape: the known strokes' crops, and the
+        others stamped together on the whole canvas (cheaper than a crop each; not kept)."""
+        new = tuple(s for s in strokes if s not in self._crops)
+        h, w = self.shape
+        out = (
+            strokes_mask(Strokes(Canvas(w, h), new), self.shape)
+            if new
+            else np.zeros(self.shape, bool)
+        )
+        for s in strokes:
+            if s in self._crops:
+                box, crop = self._crops[s]
+                out[box] |= crop
         return out
 
 

@@ -193,6 +193,11 @@ def test_stroke_pixels_stamp_each_stroke_once_and_give_what_the_functions_give()
     assert np.array_equal(
         pixels.mask(strokes[2:]), G.strokes_mask(Strokes(Canvas(120, 100), tuple(strokes[2:])))
     )
+    extra = G.polyline_to_stroke(rng.uniform(0, 99, (3, 2)), np.full(3, 9.0))  # not known
+    mixed = [*strokes[2:], extra]
+    assert np.array_equal(
+        pixels.mask(mixed), G.strokes_mask(Strokes(Canvas(120, 100), tuple(mixed)))
+    )
     assert not pixels.mask([]).any()
 
 
