@@ -29,21 +29,25 @@ EPS_PX = 2.0
 
 
 def corner_knots(
-    stroke: Stroke, corner_deg: float = CORNER_DEG, eps_px: float | None = None
+    stroke: Stroke,
+    corner_deg: float = CORNER_DEG,
+    eps_px: float | None = None,
+    vs: list[int] | None = None,
 ) -> list[int]:
     """The joints (index k: between segments k - 1 and k) where the stroke turns a corner: the
     vertices of the Douglas–Peucker simplification of its knots (``eps_px``) turning at least
-    ``corner_deg`` (a thick corner's skeleton turns over several short segments)."""
+    ``corner_deg`` (a thick corner's skeleton turns over several short segments). ``vs``: that
+    simplification's vertices, when the caller has them (:func:`knots` at ``EPS_PX``)."""
     from calli.decompose.polyline import douglas_peucker
 
-    segs = stroke.segments
-    if len(segs) < 2:
+    if len(stroke.segments) < 2:
         return []
-    knots = np.array([s.p0 for s in segs] + [segs[-1].p2])
-    vs = douglas_peucker(knots, EPS_PX if eps_px is None else eps_px)
+    pts = knots(stroke)
+    if vs is None:
+        vs = douglas_peucker(pts, EPS_PX if eps_px is None else eps_px)
     out = []
     for a, k, b in zip(vs, vs[1:], vs[2:], strict=False):
-        u, v = knots[k] - knots[a], knots[b] - knots[k]
+        u, v = pts[k] - pts[a], pts[b] - pts[k]
         nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
         if nu < 1e-9 or nv < 1e-9:
             continue
@@ -53,9 +57,17 @@ def corner_knots(
     return out
 
 
-def pieces(stroke: Stroke, corner_deg: float = CORNER_DEG) -> list[Stroke]:
-    """The stroke cut at its corners (:func:`corner_knots`)."""
-    cuts = [0, *corner_knots(stroke, corner_deg), len(stroke.segments)]
+def knots(stroke: Stroke) -> np.ndarray:
+    """The stroke's knots, its segments' ends in order: (N + 1, 2)."""
+    segs = stroke.segments
+    return np.array([s.p0 for s in segs] + [segs[-1].p2])
+
+
+def pieces(
+    stroke: Stroke, corner_deg: float = CORNER_DEG, vs: list[int] | None = None
+) -> list[Stroke]:
+    """The stroke cut at its corners (:func:`corner_knots`; ``vs`` as it takes them)."""
+    cuts = [0, *corner_knots(stroke, corner_deg, vs=vs), len(stroke.segments)]
     return [Stroke(stroke.segments[i:j]) for i, j in itertools.pairwise(cuts) if j > i]
 
 
@@ -70,8 +82,13 @@ def fit_pieces(strokes: Strokes, mask, corner_deg: float | None = None, fit=None
     if fit is None:
         from calli.decompose.fit import fit_strokes as fit
 
+    from calli.decompose.polyline import douglas_peucker_many
+
     deg = CORNER_DEG if corner_deg is None else corner_deg
-    cut = [pieces(s, deg) if s.segments else [s] for s in strokes.strokes]
+    bent = [s for s in strokes.strokes if len(s.segments) >= 2]  # the others have no joint
+    # every stroke's Douglas–Peucker in one pass (the same vertices as one at a time)
+    simple = dict(zip(bent, douglas_peucker_many([knots(s) for s in bent], EPS_PX), strict=True))
+    cut = [pieces(s, deg, simple.get(s)) if s.segments else [s] for s in strokes.strokes]
     flat = [p for ps in cut for p in ps]
     fitted = fit(replace(strokes, strokes=tuple(flat)), mask).strokes
     out, at = [], 0
