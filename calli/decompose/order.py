@@ -66,25 +66,25 @@ def _cut(
     least such length. Returns (cost, [before, after]) or (inf, [items]). The candidate lines
     lie every pixel between the items' extremes (:func:`line_counts` counts the points).
     """
-    lo = math.floor(float(counts.lo[axis][items].min()))
-    n_lines = len(np.arange(lo + 1.5, math.ceil(float(counts.hi[axis][items].max())) - 1, 1.0))
+    idx = np.array(items)
+    lo = math.floor(float(counts.lo[axis][idx].min()))
+    # the lines lo + 1.5, lo + 2.5, … below ceil(hi) − 1: np.arange's count, in whole numbers
+    n_lines = max(0, math.ceil(float(counts.hi[axis][idx].max())) - lo - 2)
     if n_lines == 0:
         return math.inf, [items]
     s = lo - counts.first[axis]
-    before = counts.before[axis][items, s : s + n_lines]  # (n, L) points before each line
-    total = counts.total[items][:, None]
+    before = counts.before[axis][idx, s : s + n_lines]  # (n, L) points before each line
+    total = counts.total[idx][:, None]
     minority = np.minimum(before, total - before)  # (n, L), in px: points are 1 px apart
-    ok = (
-        (minority.max(axis=0) <= tol)
-        & ((before > total / 2).any(axis=0))
-        & ((before <= total / 2).any(axis=0))
-    )
+    ahead = before > total / 2  # (n, L): the stroke goes before the line
+    ok = (minority.max(axis=0) <= tol) & ahead.any(axis=0) & ~ahead.all(axis=0)
     if not ok.any():
         return math.inf, [items]
     cost = np.where(ok, minority.sum(axis=0), np.inf)
     k = int(np.argmin(cost))
-    first = [i for n, i in enumerate(items) if before[n, k] > total[n, 0] / 2]
-    return float(cost[k]), [first, [i for i in items if i not in first]]
+    side = ahead[:, k].tolist()
+    first = [i for i, a in zip(items, side, strict=True) if a]
+    return float(cost[k]), [first, [i for i, a in zip(items, side, strict=True) if not a]]
 
 
 def _bands(items: list[int], polys: list[np.ndarray], height: float) -> list[int]:
