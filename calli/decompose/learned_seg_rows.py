@@ -182,24 +182,27 @@ def corner_rows(pts: np.ndarray, eps: float, min_piece: float):
     arc = cumulative_length(pts)
     d = pts[vs[1:]] - pts[vs[:-1]]  # (V - 1, 2): the pieces between corners
     norm = np.hypot(d[:, 0], d[:, 1])
-    cls = [direction_class(v) for v in d]
+    cls = [direction_class(v) for v in d.tolist()]
     a, b, na, nb = d[:-1], d[1:], norm[:-1], norm[1:]  # per corner: the pieces in and out
     dot = a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
-    # The rules' cuts, as split_by_grammar makes them (a hook is measured from the last cut).
+    # The rules' cuts, as split_by_grammar makes them (a hook is measured from the last cut);
+    # in Python floats, the same doubles as numpy's scalars, at a fraction of their cost.
+    arc_at = arc.tolist()
+    na_l, nb_l, dot_l = na.tolist(), nb.tolist(), dot.tolist()
     cuts = [0]
     for c, k in enumerate(range(1, len(vs) - 1)):
-        if na[c] < 1e-9 or nb[c] < 1e-9:
+        if na_l[c] < 1e-9 or nb_l[c] < 1e-9:
             continue
-        if math.degrees(math.acos(_clip(dot[c] / (na[c] * nb[c])))) < CORNER_DEG:
+        if math.degrees(math.acos(_clip(dot_l[c] / (na_l[c] * nb_l[c])))) < CORNER_DEG:
             continue
-        head, tail = arc[vs[k]] - arc[cuts[-1]], arc[-1] - arc[vs[k]]
+        head, tail = arc_at[vs[k]] - arc_at[cuts[-1]], arc_at[-1] - arc_at[vs[k]]
         if head <= max(HOOK_PX, HOOK_FRAC * tail) or tail <= max(HOOK_PX, HOOK_FRAC * head):
             continue  # a brush head, a hook or a tail
         if cls[c + 1] not in TURNS.get(cls[c], set()):
             cuts.append(vs[k])
     rule = [v in cuts[1:] for v in vs[1:-1]]
     na, nb = na + 1e-9, nb + 1e-9
-    turn = [math.degrees(math.acos(_clip(t))) for t in dot / (na * nb)]
+    turn = [math.degrees(math.acos(_clip(t))) for t in (dot / (na * nb)).tolist()]
     at = np.array(vs[1:-1])
     classes = ("R", "D", "DL", "DR")
     x = np.column_stack(

@@ -74,17 +74,20 @@ def direction(
 
 def douglas_peucker(pts: np.ndarray, eps: float) -> list[int]:
     """Douglas–Peucker vertex indices (first and last included)."""
-    keep = {0, len(pts) - 1}
-    stack = [(0, len(pts) - 1)]
+    p = np.asarray(pts, float)
+    xs, ys = p[:, 0], p[:, 1]
+    # the chords' ends as Python floats: each split is a few array operations, no 2-vectors
+    xl, yl = xs.tolist(), ys.tolist()
+    keep = {0, len(p) - 1}
+    stack = [(0, len(p) - 1)]
     while stack:
         i, j = stack.pop()
         if j - i < 2:
             continue
-        a, b = pts[i], pts[j]
-        ab = b - a
-        n = np.hypot(*ab)
-        rel = pts[i + 1 : j] - a
-        d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / n if n > 1e-9 else np.hypot(*rel.T)
+        abx, aby = xl[j] - xl[i], yl[j] - yl[i]
+        n = np.hypot(abx, aby)
+        rx, ry = xs[i + 1 : j] - xl[i], ys[i + 1 : j] - yl[i]
+        d = np.abs(abx * ry - aby * rx) / n if n > 1e-9 else np.hypot(rx, ry)
         k = int(np.argmax(d))
         if d[k] > eps:
             keep.add(i + 1 + k)
