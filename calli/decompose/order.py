@@ -42,17 +42,27 @@ class LineCounts:
 
 
 def line_counts(dense: list[np.ndarray]) -> LineCounts:
-    """:class:`LineCounts` of strokes given as their points 1 px apart."""
+    """:class:`LineCounts` of strokes given as their points 1 px apart (each with a point).
+
+    All strokes at once: a point lies before the lines from the first one past it on (the
+    first line above its coordinate), so a stroke's counts are the running sum of how many of
+    its points have their first line at each line (whole numbers: the same counts as sorting
+    each stroke's coordinates and searching the lines in them)."""
+    total = np.array([len(d) for d in dense])
+    owner = np.repeat(np.arange(len(dense)), total)  # (P,) each point's stroke
+    start = np.cumsum(total) - total
+    every = np.concatenate(dense)
     first, before, lo, hi = [], [], [], []
     for axis in (0, 1):
-        coords = [np.sort(d[:, axis]) for d in dense]
-        lo.append(np.array([float(c[0]) for c in coords]))
-        hi.append(np.array([float(c[-1]) for c in coords]))
+        c = every[:, axis]
+        lo.append(np.minimum.reduceat(c, start))
+        hi.append(np.maximum.reduceat(c, start))
         f = math.floor(lo[-1].min())
         grid = np.arange(f + 1.5, math.ceil(hi[-1].max()) - 1, 1.0)
         first.append(f)
-        before.append(np.array([np.searchsorted(c, grid) for c in coords]).reshape(len(dense), -1))
-    total = np.array([len(d) for d in dense])
+        past = np.searchsorted(grid, c, side="right")  # (P,) the first line above each point
+        hits = np.bincount(owner * (len(grid) + 1) + past, minlength=len(dense) * (len(grid) + 1))
+        before.append(np.cumsum(hits.reshape(len(dense), -1)[:, :-1], axis=1))
     return LineCounts(tuple(first), tuple(before), tuple(lo), tuple(hi), total)
 
 
