@@ -274,7 +274,8 @@ def fit_polylines(polys: list[np.ndarray], dt: np.ndarray) -> list[Stroke]:
         inner = np.where((idx > lo[piece]) & (idx < hi[piece]), bad, -1.0)
         at = np.maximum.reduceat(inner, first)
         hit = np.flatnonzero(inner == at[piece])
-        _, one = np.unique(piece[hit], return_index=True)
+        on = piece[hit]  # sorted, every piece at least once (its maximum is a hit)
+        one = np.flatnonzero(np.r_[True, on[1:] != on[:-1]])  # each piece's first hit
         worst_at = idx[hit[one]]
         k = np.where(worst > 1.0, worst_at, (lo + hi) // 2)
         split = ~accept
