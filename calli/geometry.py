@@ -332,31 +332,39 @@ def stroke_masks(
 
 
 class StrokePixels:
-    """:func:`stroke_masks` remembered stroke by stroke, for one canvas shape.
+    """:func:`stroke_masks` and :func:`strokes_mask` remembered, for one canvas shape.
 
     The finish asks for the pixels of mostly the same strokes several times over (prune, the ink
-    guarantee, the coverage); each stroke is stamped once, the first time it is asked for.
-    Strokes are frozen, so they are keyed by value: an equal stroke has the same discs, hence
-    the same pixels (a stroke's discs depend on it alone, not on the strokes stamped with it).
+    guarantee, the coverage): each stroke's crop is stamped once, the first time it is asked for,
+    and the union of the same strokes is stamped once. Strokes are known by identity, as the
+    finish hands the same objects from step to step (hashing a stroke's floats would cost a
+    tenth of stamping it); one rebuilt equal elsewhere is stamped again, to the same pixels (a
+    stroke's discs depend on it alone, not on the strokes stamped with it). Each stroke seen
+    is kept, so that its id stays its own.
     """
 
     def __init__(self, shape: tuple[int, int]) -> None:
         self.shape = shape
-        self._crops: dict[Stroke, tuple[tuple[slice, slice], np.ndarray]] = {}
+        self._crops: dict[int, tuple[Stroke, tuple[slice, slice], np.ndarray]] = {}
+        self._unions: dict[tuple[int, ...], tuple[tuple[Stroke, ...], np.ndarray]] = {}
 
     def crops(self, strokes: Sequence[Stroke]) -> list[tuple[tuple[slice, slice], np.ndarray]]:
         """:func:`stroke_masks` of ``strokes`` on this shape: per stroke ((rows, columns), crop)."""
-        new = [s for s in dict.fromkeys(strokes) if s not in self._crops]
+        new = list({id(s): s for s in strokes if id(s) not in self._crops}.values())
         if new:
             h, w = self.shape
             done = stroke_masks(Strokes(Canvas(w, h), tuple(new)), self.shape)
-            self._crops.update(zip(new, done, strict=True))
-        return [self._crops[s] for s in strokes]
+            for s, (box, crop) in zip(new, done, strict=True):
+                self._crops[id(s)] = (s, box, crop)
+        return [self._crops[id(s)][1:] for s in strokes]
 
     def mask(self, strokes: Sequence[Stroke]) -> np.ndarray:
-        """:func:`strokes_mask` of ``strokes`` on this shape: the known strokes' crops, and the
-        others stamped together on the whole canvas (cheaper than a crop each; not kept)."""
-        new = tuple(s for s in strokes if s not in self._crops)
+        """:func:`strokes_mask` of ``strokes`` on this shape, a fresh array: the known strokes'
+        crops, and the others stamped together on the whole canvas (cheaper than a crop each)."""
+        key = tuple(id(s) for s in strokes)
+        if key in self._unions:
+            return self._unions[key][1].copy()
+        new = tuple(s for s in strokes if id(s) not in self._crops)
         h, w = self.shape
         out = (
             strokes_mask(Strokes(Canvas(w, h), new), self.shape)
@@ -364,10 +372,11 @@ class StrokePixels:
             else np.zeros(self.shape, bool)
         )
         for s in strokes:
-            if s in self._crops:
-                box, crop = self._crops[s]
+            if id(s) in self._crops:
+                _, box, crop = self._crops[id(s)]
                 out[box] |= crop
-        return out
+        self._unions[key] = (tuple(strokes), out)
+        return out.copy()
 
 
 def strokes_bbox(strokes: Strokes) -> tuple[float, float, float, float]:

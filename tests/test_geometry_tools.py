@@ -185,7 +185,7 @@ def test_stroke_pixels_stamp_each_stroke_once_and_give_what_the_functions_give()
     pixels = G.StrokePixels((100, 120))
     first = pixels.crops(strokes[:5])
     again = pixels.crops([strokes[4], *strokes])  # four known, three new, one twice
-    assert again[0] is first[4] and again[1] is first[0]
+    assert again[0][1] is first[4][1] and again[1][1] is first[0][1]  # not stamped again
     for (box, crop), (box2, crop2) in zip(
         again[1:], G.stroke_masks(Strokes(Canvas(120, 100), tuple(strokes))), strict=True
     ):
@@ -195,9 +195,11 @@ def test_stroke_pixels_stamp_each_stroke_once_and_give_what_the_functions_give()
     )
     extra = G.polyline_to_stroke(rng.uniform(0, 99, (3, 2)), np.full(3, 9.0))  # not known
     mixed = [*strokes[2:], extra]
-    assert np.array_equal(
-        pixels.mask(mixed), G.strokes_mask(Strokes(Canvas(120, 100), tuple(mixed)))
-    )
+    want = G.strokes_mask(Strokes(Canvas(120, 100), tuple(mixed)))
+    got = pixels.mask(mixed)
+    assert np.array_equal(got, want)
+    got[:] = False  # a fresh array each time: the remembered union stays as it was
+    assert np.array_equal(pixels.mask(mixed), want)
     assert not pixels.mask([]).any()
 
 
