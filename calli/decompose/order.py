@@ -42,17 +42,27 @@ class LineCounts:
 
 
 def line_counts(dense: list[np.ndarray]) -> LineCounts:
-    """:class:`LineCounts` of strokes given as their points 1 px apart."""
+    """:class:`LineCounts` of strokes given as their points 1 px apart (each with a point).
+
+    All strokes at once: a point lies before the lines from the first one past it on (the
+    first line above its coordinate), so a stroke's counts are the running sum of how many of
+    its points have their first line at each line (whole numbers: the same counts as sorting
+    each stroke's coordinates and searching the lines in them)."""
+    total = np.array([len(d) for d in dense])
+    owner = np.repeat(np.arange(len(dense)), total)  # (P,) each point's stroke
+    start = np.cumsum(total) - total
+    every = np.concatenate(dense)
     first, before, lo, hi = [], [], [], []
     for axis in (0, 1):
-        coords = [np.sort(d[:, axis]) for d in dense]
-        lo.append(np.array([float(c[0]) for c in coords]))
-        hi.append(np.array([float(c[-1]) for c in coords]))
+        c = every[:, axis]
+        lo.append(np.minimum.reduceat(c, start))
+        hi.append(np.maximum.reduceat(c, start))
         f = math.floor(lo[-1].min())
         grid = np.arange(f + 1.5, math.ceil(hi[-1].max()) - 1, 1.0)
         first.append(f)
-        before.append(np.array([np.searchsorted(c, grid) for c in coords]).reshape(len(dense), -1))
-    total = np.array([len(d) for d in dense])
+        past = np.searchsorted(grid, c, side="right")  # (P,) the first line above each point
+        hits = np.bincount(owner * (len(grid) + 1) + past, minlength=len(dense) * (len(grid) + 1))
+        before.append(np.cumsum(hits.reshape(len(dense), -1)[:, :-1], axis=1))
     return LineCounts(tuple(first), tuple(before), tuple(lo), tuple(hi), total)
 
 
@@ -66,25 +76,25 @@ def _cut(
     least such length. Returns (cost, [before, after]) or (inf, [items]). The candidate lines
     lie every pixel between the items' extremes (:func:`line_counts` counts the points).
     """
-    lo = math.floor(float(counts.lo[axis][items].min()))
-    n_lines = len(np.arange(lo + 1.5, math.ceil(float(counts.hi[axis][items].max())) - 1, 1.0))
+    idx = np.array(items)
+    lo = math.floor(float(counts.lo[axis][idx].min()))
+    # the lines lo + 1.5, lo + 2.5, … below ceil(hi) − 1: np.arange's count, in whole numbers
+    n_lines = max(0, math.ceil(float(counts.hi[axis][idx].max())) - lo - 2)
     if n_lines == 0:
         return math.inf, [items]
     s = lo - counts.first[axis]
-    before = counts.before[axis][items, s : s + n_lines]  # (n, L) points before each line
-    total = counts.total[items][:, None]
+    before = counts.before[axis][idx, s : s + n_lines]  # (n, L) points before each line
+    total = counts.total[idx][:, None]
     minority = np.minimum(before, total - before)  # (n, L), in px: points are 1 px apart
-    ok = (
-        (minority.max(axis=0) <= tol)
-        & ((before > total / 2).any(axis=0))
-        & ((before <= total / 2).any(axis=0))
-    )
+    ahead = before > total / 2  # (n, L): the stroke goes before the line
+    ok = (minority.max(axis=0) <= tol) & ahead.any(axis=0) & ~ahead.all(axis=0)
     if not ok.any():
         return math.inf, [items]
     cost = np.where(ok, minority.sum(axis=0), np.inf)
     k = int(np.argmin(cost))
-    first = [i for n, i in enumerate(items) if before[n, k] > total[n, 0] / 2]
-    return float(cost[k]), [first, [i for i in items if i not in first]]
+    side = ahead[:, k].tolist()
+    first = [i for i, a in zip(items, side, strict=True) if a]
+    return float(cost[k]), [first, [i for i, a in zip(items, side, strict=True) if not a]]
 
 
 def _bands(items: list[int], polys: list[np.ndarray], height: float) -> list[int]:
