@@ -79,6 +79,8 @@ def fit_mlp(
                 f"{name} epoch {epoch + 1}: loss {total / len(tr):.4f}, held-out accuracy {acc:.4f}"
             )
         torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1}, ckpt)
+    with torch.no_grad():  # the final net's, also when a resumed run had no epoch left to train
+        acc = float(((net(xt[va])[:, 0] > 0).float() == yt[va]).float().mean())
     arrays = {"mean": mean.astype(np.float64), "scale": scale.astype(np.float64)}
     for k, lin in enumerate(m for m in net if isinstance(m, torch.nn.Linear)):
         arrays[f"w{k}"] = lin.weight.detach().numpy().astype(np.float64)
