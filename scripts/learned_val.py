@@ -18,9 +18,8 @@ import numpy as np
 
 from calli.bench import build as kb
 from calli.bench import metrics, percharacter
-from calli.bench.train_seg import add_selection_options, selected_chars
+from calli.bench.train_seg import add_selection_options, selected_glyphs
 from calli.decompose.methods import make
-from calli.sources import ensure_font, hanzi_writer_dir
 
 
 def main() -> None:
@@ -51,21 +50,17 @@ def main() -> None:
         fit_corners.CORNER_DEG = a.fit_pieces  # 360: the plain fit
         if a.fit_pieces_eps is not None:
             fit_corners.EPS_PX = a.fit_pieces_eps
-    chars = selected_chars(a)
-    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
-    font = ensure_font(a.font)
-    imgs = {ch: kb.render_char(font, ch, kb.SIZE_PX) / 255.0 for ch in chars}
+    glyphs = selected_glyphs(a, a.font)
     shape = (kb.SIZE_PX, kb.SIZE_PX)
     head = "count-exact glyph-exact    CD    IoU     τ merged split missed extra swaps"
     print(f"{'spec':28s} {head}")
     for spec in a.specs:
         run = make(spec)
         rows, cds, ious, taus = [], [], [], []
-        for ch in chars:
-            meds = [kb.to_px(m) for m in hw[ch]["medians"]]
-            pred = run(imgs[ch], char=ch)
+        for name, img, meds in glyphs:
+            pred = run(img, char=None if ":" in name else name)
             rows.append(percharacter.evaluate(pred, meds, shape))
-            target, mask = imgs[ch] < 0.5, metrics.rasterise(pred, shape) >= 0.5
+            target, mask = img < 0.5, metrics.rasterise(pred, shape) >= 0.5
             cds.append(metrics.cd(target, mask)[0])
             ious.append(metrics.iou(target, mask))
             taus.append(metrics.order(meds, metrics.footprints(pred, shape))[0])

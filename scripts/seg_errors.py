@@ -24,9 +24,8 @@ import argparse
 import itertools
 from collections import Counter
 
-from calli.bench import build as kb
 from calli.bench import percharacter
-from calli.bench.train_seg import add_selection_options, selected_chars
+from calli.bench.train_seg import add_selection_options, selected_glyphs
 from calli.decompose import learned_seg
 from calli.decompose import learned_seg_labels as labels
 from calli.decompose.finish import FinishRecipe, finish
@@ -34,7 +33,6 @@ from calli.decompose.preprocess import prepare
 from calli.decompose.skeleton import decompose_skeleton
 from calli.decompose.skeleton_graph import pair_branches
 from calli.decompose.spec import DecomposeSpec
-from calli.sources import ensure_font, hanzi_writer_dir
 
 
 def oracle_hooks(medians_work, r_scale: float = 2.0):
@@ -161,9 +159,6 @@ def main() -> None:
     ap.add_argument("--fit", action="store_true", help="fit the geometry (slower; count same)")
     ap.add_argument("--pictures", default=None)
     a = ap.parse_args()
-    chars = selected_chars(a)
-    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
-    font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)
     w = learned_seg.load(a.weights)
     detours: dict = {}  # the dropped spurs, from the pair hook to the split hook
@@ -174,9 +169,7 @@ def main() -> None:
     causes: Counter = Counter()
     oracle_census: Counter = Counter()
     totals = Counter()
-    for ch in chars:
-        grey = kb.render_char(font, ch, kb.SIZE_PX) / 255.0
-        meds = [kb.to_px(m) for m in hw[ch]["medians"]]
+    for ch, grey, meds in selected_glyphs(a):
         prep = prepare(grey)
         work = [prep.transform.to_work(m) - 0.5 for m in meds]
         o_pair, o_split = oracle_hooks(work)
@@ -209,7 +202,13 @@ def main() -> None:
             from pathlib import Path
 
             Path(a.pictures).mkdir(parents=True, exist_ok=True)
-            picture(f"{a.pictures}/{ch}.png", grey, meds, pred, f"pred {n_pred} ({cause})")
+            picture(
+                f"{a.pictures}/{ch.replace('|', '_')}.png",
+                grey,
+                meds,
+                pred,
+                f"pred {n_pred} ({cause})",
+            )
     n = totals["glyphs"]
     print(
         f"\n{n} glyphs: count-exact {100 * totals['count_exact'] / n:.1f} %, glyph-exact "

@@ -2,12 +2,16 @@
 
 Characters [START, START + N) of train_5000 (default 4200–4399: inside the validation slice
 4000–4999 that no segmentation model trains on, and apart from the 4000–4099 that
-``scripts/learned_val.py`` reports), drawn in AR PL KaitiM GB. For every combination of the
+``scripts/learned_val.py`` reports), drawn in AR PL KaitiM GB (``--font``: another face of
+``calli.sources.FONTS``; in a print face the medians do not lie on the ink, so only the
+count-exact share means anything there). ``--compounds N``: N synthetic compounds of those
+characters instead (``calli.bench.train_seg.compose``). For every combination of the
 knobs, the learned segmentation runs with the shared finish (no fit, no order: count only) and
 the count-exact share and the census are printed; with ``--fit`` the strokes are fitted and put
 in the learned order as ``learned+fit`` does, and glyph-exact, CD and IoU are printed too.
 
-    python scripts/seg_sweep.py [--start 4200] [--n 200] [--weights W] [--fit] \
+    python scripts/seg_sweep.py [--start 4200] [--n 200] [--compounds N] [--font F] \
+        [--weights W] [--fit] \
         [--sure 0 1 2] [--corner-sure 0 1 2] [--spur-p 0.3 0.5 0.7] [--prune 40 80 120] \
         [--prune-continue 0 1]
 """
@@ -17,21 +21,22 @@ import itertools
 
 import numpy as np
 
-from calli.bench import build as kb
 from calli.bench import metrics, percharacter
-from calli.bench.train_seg import add_selection_options, selected_chars
+from calli.bench.train_seg import add_selection_options, selected_glyphs
 from calli.decompose import learned_seg
 from calli.decompose.finish import FinishRecipe, finish
 from calli.decompose.learned import reorder
 from calli.decompose.preprocess import prepare
 from calli.decompose.spec import DecomposeSpec
-from calli.sources import ensure_font, hanzi_writer_dir
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     add_selection_options(ap, start=4200, n=200)
     ap.add_argument("--weights", default=None)
+    ap.add_argument(
+        "--font", default="kaiti", help="a face of calli.sources.FONTS (print faces: count only)"
+    )
     ap.add_argument("--sure", type=float, nargs="+", default=[learned_seg.SURE])
     ap.add_argument("--corner-sure", type=float, nargs="+", default=[learned_seg.CORNER_SURE])
     ap.add_argument("--spur-p", type=float, nargs="+", default=[learned_seg.SPUR_P])
@@ -39,15 +44,10 @@ def main() -> None:
     ap.add_argument("--prune-continue", type=int, nargs="+", default=[1])
     ap.add_argument("--fit", action="store_true", help="fit and order: glyph-exact, CD, IoU")
     a = ap.parse_args()
-    chars = selected_chars(a)
-    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
-    font = ensure_font("kaiti")
     spec = DecomposeSpec("learned", fit=a.fit)
-    glyphs = []
-    for ch in chars:
-        grey = kb.render_char(font, ch, kb.SIZE_PX) / 255.0
-        meds = [kb.to_px(m) for m in hw[ch]["medians"]]
-        glyphs.append((grey, prepare(grey), meds, grey.shape))
+    glyphs = [
+        (grey, prepare(grey), meds, grey.shape) for _, grey, meds in selected_glyphs(a, a.font)
+    ]
     head = "sure corner spur_p prune cont count-exact merged split missed extra"
     print(head + (" glyph-exact     CD    IoU" if a.fit else ""))
     knobs = (a.sure, a.corner_sure, a.spur_p, a.prune, a.prune_continue)

@@ -168,8 +168,52 @@ def test_an_ensembles_logit_is_its_members_mean():
     assert np.allclose(learned_seg.logit(x, both, "corner"), (one + two) / 2)
 
 
-def test_shipped_segmentation_is_an_ensemble_with_seg_v2():
+def test_shipped_segmentation_keeps_seg_v3_for_brush_glyphs_behind_a_face_gate():
     w = learned_seg.load()
+    v3 = learned_seg.load(str(learned_seg.weights_path("seg-v3")))
     v2 = learned_seg.load(str(learned_seg.weights_path("seg-v2")))
+    assert all(np.array_equal(w[k], v) for k, v in v3.items())  # m0 (seg-v2), m1
     assert all(np.array_equal(w[f"m0.{k}"], v) for k, v in v2.items())
-    assert any(k.startswith("m1.corner.") for k in w)
+    assert any(k.startswith("print.corner.") for k in w)
+    assert w["gate.w"].shape == w["gate.mu"].shape == (learned_seg.N_FACE,)
+
+
+def test_the_face_gate_hands_a_glyph_to_one_member_set():
+    brush = {"m0.corner.w0": np.ones(1), "m1.corner.w0": np.zeros(1)}
+    printed = {"print.corner.w0": np.full(1, 2.0)}
+    k = learned_seg.N_FACE - 1  # the last feature: the ink's share of the canvas
+    gate = {
+        "gate.w": np.eye(learned_seg.N_FACE)[k],
+        "gate.b": np.array([-0.3]),  # print when more than 30 % of the canvas is ink
+        "gate.mu": np.zeros(learned_seg.N_FACE),
+        "gate.sd": np.ones(learned_seg.N_FACE),
+    }
+    w = {**brush, **printed, **gate}
+    heavy, light = np.zeros((64, 64), bool), np.zeros((64, 64), bool)
+    heavy[:, :40] = True
+    light[10:20, 10:20] = True
+    assert learned_seg.for_face(w, heavy) == {"corner.w0": printed["print.corner.w0"]}
+    assert learned_seg.for_face(w, light) is w
+    assert learned_seg.for_face(brush, heavy) is brush  # no gate: one set for every glyph
+
+
+def test_the_shipped_gate_tells_kai_from_print_faces():
+    from calli.bench import build as kb
+    from calli.decompose.preprocess import prepare
+    from calli.errors import CalliError
+    from calli.sources import FONTS, ensure_font
+
+    try:
+        fonts = {k: (ensure_font(k), FONTS[k].index) for k in ("kaiti", "noto-serif", "uming")}
+    except CalliError:
+        pytest.skip("the fonts are not in the cache and cannot be fetched")
+    w = learned_seg.load()
+    chars = "永和书国"  # common simplified characters, in all three faces
+    said = {
+        face: [
+            learned_seg.is_print(w, prepare(kb.render_char(p, ch, 256, index=i)).mask)
+            for ch in chars
+        ]
+        for face, (p, i) in fonts.items()
+    }
+    assert said == {"kaiti": [False] * 4, "noto-serif": [True] * 4, "uming": [True] * 4}

@@ -20,11 +20,16 @@ import numpy as np
 
 #: train_5000 characters from here on are the validation slice: never trained on.
 VALIDATION_START = 4000
-WEIGHTS = "seg-v3"
+WEIGHTS = "seg-v4"
 #: Characters with at least this many GT strokes are complex (kaiti200's merges come from them).
 COMPLEX_MIN = 16
 #: Every this-th complex character of 0–3999 is held out of training too (seg-v3 on).
 COMPLEX_EVERY = 4
+#: The seed of the validation compounds (``--compounds``).
+COMPOUND_VAL_SEED = 2026
+#: The layouts of a compound (:func:`compose`): its parts side by side (``lr``), stacked
+#: (``tb``), three in a row or a column, or one beside (above) two stacked (side by side).
+LAYOUTS = {2: ("lr", "lr", "tb"), 3: ("lmr", "tmb", "l|tb", "t|lr")}
 
 
 def _stroke_counts(chars: list) -> dict:
@@ -53,11 +58,46 @@ def add_selection_options(ap, start: int = VALIDATION_START, n: int = 100) -> No
     ap.add_argument(
         "--complex", choices=("val", "train", "all"), default="", help="the complex set"
     )
+    ap.add_argument(
+        "--compounds", type=int, default=0, help="N synthetic compounds of 4000-4999 instead"
+    )
 
 
 def selected_chars(args) -> list:
     """:func:`validation_chars` of the options :func:`add_selection_options` added."""
     return validation_chars(args.start, args.n, args.spread, args.complex)
+
+
+def selected_glyphs(args, font: str = "kaiti") -> list[tuple[str, np.ndarray, list]]:
+    """The glyphs of the options :func:`add_selection_options` added, drawn in ``font``
+    without augmentation: (name, grey 0–1, GT medians in px). With ``--compounds N``, N
+    synthetic compounds (:func:`compose`) of validation characters (4000–4999, which no model
+    trains on), the same N for the same seed."""
+    from calli.bench import build as kb
+    from calli.resources import data_dir
+    from calli.sources import ensure_font, hanzi_writer_dir
+
+    if args.compounds:
+        manifest = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
+        chars = manifest[VALIDATION_START:]
+        hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
+        made = composite_glyphs(
+            chars, args.compounds, COMPOUND_VAL_SEED, {font: ensure_font(font)}, hw, 0.0, font
+        )
+        return [(f"{layout}:{name}", grey, meds) for grey, meds, layout, name in made]
+    from calli.sources import FONTS
+
+    chars = selected_chars(args)
+    hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
+    path, index = ensure_font(font), FONTS[font].index
+    return [
+        (
+            ch,
+            kb.render_char(path, ch, kb.SIZE_PX, index=index) / 255.0,
+            [kb.to_px(m) for m in hw[ch]["medians"]],
+        )
+        for ch in chars
+    ]
 
 
 def validation_chars(
@@ -102,16 +142,22 @@ class SegConfig:
     complex_renders: int = 3
     #: Hold every COMPLEX_EVERY-th complex character of the training range out (seg-v2: no).
     hold_out_complex: bool = True
-    #: Ship the mean of this model's logits and those of these weights (seg-v3: seg-v2's).
-    ensemble_with: str = "seg-v2"
+    #: Ship the mean of this model's logits and those of these weights (seg-v3: seg-v2's);
+    #: with ``print_faces``, these weights decide brush glyphs and this model print ones
+    #: (seg-v4: seg-v3's, behind a face gate).
+    ensemble_with: str = "seg-v3"
+    #: Synthetic compounds of training characters (:func:`compose`) added to the plain glyphs
+    #: (seg-v3: none).
+    composites: int = 0
+    #: Print faces (keys of :data:`calli.sources.FONTS`) added with ``print_glyphs`` training
+    #: characters each, labelled by the reference strokes registered onto them (seg-v3: none).
+    print_faces: tuple[str, ...] = ("uming", "noto-serif", "noto-sans")
+    print_glyphs: int = 800
 
 
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     from calli.bench import build as kb
     from calli.bench.train_order import _augment
-    from calli.decompose import learned_seg_labels
-    from calli.decompose.preprocess import prepare
-    from calli.decompose.skeleton import decompose_skeleton
     from calli.errors import UsageError
     from calli.resources import data_dir
     from calli.sources import FONTS, ensure_font, hanzi_writer_dir
@@ -136,21 +182,230 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
             if key == "ukai" and kb.outline_iou(img, hw[ch]["strokes"]) < 0.97:
                 continue
             meds = [kb.to_px(m) for m in hw[ch]["medians"]]
-            grey, meds = _augment(img / 255.0, meds, rng)
-            prep = prepare(grey)
-            work = [prep.transform.to_work(m) - 0.5 for m in meds]
-            pair, split, got = learned_seg_labels.recorders(work, 2.0)
-            decompose_skeleton(prep.mask, pair=pair, split=split)
-            for kind in rows:
-                rows[kind] += got[kind]
+            _label(*_augment(img / 255.0, meds, rng), rows)
             n_glyphs += 1
         if (k + 1) % 250 == 0:
             log(f"{k + 1}/{len(chars)} characters, {n_glyphs} glyphs, {time.time() - t0:.0f} s")
+    # the compounds after the plain glyphs, from their own generator: the plain rows stay
+    # those of a run without them
+    rng = np.random.default_rng(cfg.seed + 1)
+    made = composite_glyphs(chars, cfg.composites, cfg.seed + 2, fonts, hw, cfg.ukai_share)
+    for k, (grey, meds, _, _) in enumerate(made):
+        _label(*_augment(grey, meds, rng), rows)
+        n_glyphs += 1
+        if (k + 1) % 250 == 0:
+            log(f"{k + 1}/{cfg.composites} compounds, {time.time() - t0:.0f} s")
+    # print faces last, from their own generator too
+    if cfg.print_faces:
+        from calli.refdata import lookup
+
+        rng = np.random.default_rng(cfg.seed + 3)
+        skipped = 0
+        for face in cfg.print_faces:
+            path, index = ensure_font(face), FONTS[face].index
+            for ch in rng.choice(chars, cfg.print_glyphs, replace=False):
+                img = kb.render_char(path, ch, kb.SIZE_PX, index=index)
+                grey, _ = _augment(img / 255.0, [], rng)
+                ok = _label_registered(grey, lookup(ch), rows)
+                n_glyphs += ok
+                skipped += not ok
+            log(f"{face}: {n_glyphs} glyphs, {skipped} untrusted, {time.time() - t0:.0f} s")
     out = {"stats": np.array([n_glyphs, time.time() - t0, len(chars)])}
     for kind, rr in rows.items():
         out[f"{kind}.x"] = np.array([r[0] for r in rr], np.float32)
         out[f"{kind}.y"] = np.array([r[1] for r in rr], np.float32)
     return out
+
+
+def _boxes(layout: str, lo: float, hi: float, rng) -> list[tuple[float, float, float, float]]:
+    """The parts' boxes (x0, y0, x1, y1) of a compound in the square [lo, hi]²: the split
+    fractions and the gaps between parts (−3 to 6 px: parts may touch) drawn at random."""
+
+    def cut(a: float, b: float, k: int) -> list[tuple[float, float]]:
+        f = np.sort(rng.uniform(0.3, 0.7, k - 1)) if k == 2 else np.array([0.33, 0.67])
+        f = f + (rng.uniform(-0.06, 0.06, k - 1) if k == 3 else 0)
+        edges = [a, *(a + (b - a) * f), b]
+        gap = rng.uniform(-3, 6, k - 1) / 2
+        return [
+            (edges[i] + (gap[i - 1] if i else 0), edges[i + 1] - (gap[i] if i < k - 1 else 0))
+            for i in range(k)
+        ]
+
+    if layout in ("lr", "lmr"):
+        return [(x0, lo, x1, hi) for x0, x1 in cut(lo, hi, len(layout))]
+    if layout in ("tb", "tmb"):
+        return [(lo, y0, hi, y1) for y0, y1 in cut(lo, hi, len(layout))]
+    (a0, a1), (b0, b1) = cut(lo, hi, 2)
+    if layout == "l|tb":
+        return [(a0, lo, a1, hi)] + [(b0, y0, b1, y1) for y0, y1 in cut(lo, hi, 2)]
+    return [(lo, a0, hi, a1)] + [(x0, b0, x1, b1) for x0, x1 in cut(lo, hi, 2)]
+
+
+def compose(parts: list, layout: str, rng, size: int = 256, r_ink: float = 5.5):
+    """A synthetic compound glyph: each part (grey 0–1 render, white paper; its medians in px)
+    squeezed into its box of ``layout`` (:data:`LAYOUTS`), its strokes thickened back part of
+    the way toward the full glyph's (a compound's parts are drawn with strokes nearly as wide as
+    a whole character's: that is what crowds them), all on one sheet: (grey, medians).
+
+    ``r_ink``: the renders' typical stroke radius, px. Only training characters' medians go in
+    (:func:`examples`), so the labels stay those of ``train_5000``."""
+    import cv2
+
+    margin = rng.uniform(14, 24)
+    sheet = np.ones((size, size), np.float32)
+    medians: list[np.ndarray] = []
+    for (img, meds), (x0, y0, x1, y1) in zip(
+        parts, _boxes(layout, margin, size - margin, rng), strict=True
+    ):
+        ys, xs = np.nonzero(img < 0.5)
+        if not len(xs):
+            continue
+        ix0, ix1, iy0, iy1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+        sx, sy = (x1 - x0) / (ix1 - ix0), (y1 - y0) / (iy1 - iy0)
+        sx, sy = min(sx, 2.0 * sy), min(sy, 2.0 * sx)  # a part keeps its shape within 2×
+        tx = (x0 + x1) / 2 - sx * (ix0 + ix1) / 2
+        ty = (y0 + y1) / 2 - sy * (iy0 + iy1) / 2
+        m = np.array([[sx, 0, tx], [0, sy, ty]], np.float32)
+        part = cv2.warpAffine(
+            img.astype(np.float32), m, (size, size), flags=cv2.INTER_AREA, borderValue=1.0
+        )
+        grow = r_ink * (1 - np.sqrt(sx * sy)) * rng.uniform(0.4, 0.8)  # px of radius back
+        k = min(round(float(grow)), 2)  # 2 px at most: more closes a small part's gaps
+        if k > 0:
+            disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+            part = cv2.erode(part, disc)
+        sheet = np.minimum(sheet, part)
+        medians += [p * [sx, sy] + [tx, ty] for p in meds]
+    return sheet.astype(np.float64), medians
+
+
+def composite_parts(chars: list, counts: dict, rng, n_parts: int) -> list:
+    """``n_parts`` characters of ``chars`` drawn at random for one compound: of 3–14 strokes
+    for two parts, 2–9 for three (the sizes of real compounds' components)."""
+    lo, hi = (3, 14) if n_parts == 2 else (2, 9)
+    pool = [ch for ch in chars if lo <= counts[ch] <= hi]
+    return [pool[i] for i in rng.choice(len(pool), n_parts, replace=False)]
+
+
+def composite_glyphs(
+    chars: list, n: int, seed: int, fonts: dict, hw: dict, ukai_share: float, base: str = "kaiti"
+):
+    """``n`` compounds of ``chars`` (:func:`compose`), rendered in ``fonts[base]`` (AR PL
+    KaitiM GB) or (a ``ukai_share`` of them) AR PL UKai where its outline agrees with the data:
+    yields (grey, medians, layout, characters)."""
+    from calli.bench import build as kb
+    from calli.sources import FONTS
+
+    rng = np.random.default_rng(seed)
+    counts = {ch: len(hw[ch]["medians"]) for ch in chars}
+    made = 0
+    while made < n:
+        k = 2 if rng.random() < 0.6 else 3
+        layout = LAYOUTS[k][int(rng.integers(len(LAYOUTS[k])))]
+        key = "ukai" if rng.random() < ukai_share else base
+        picked = composite_parts(chars, counts, rng, k)
+        parts = []
+        for ch in picked:
+            img = kb.render_char(fonts[key], ch, kb.SIZE_PX, index=FONTS[key].index)
+            if key == "ukai" and kb.outline_iou(img, hw[ch]["strokes"]) < 0.97:
+                break
+            parts.append((img / 255.0, [kb.to_px(m) for m in hw[ch]["medians"]]))
+        if len(parts) < k:
+            continue
+        grey, meds = compose(parts, layout, rng, kb.SIZE_PX)
+        made += 1
+        yield grey, meds, layout, "".join(picked)
+
+
+def _label(grey: np.ndarray, meds: list, rows: dict) -> None:
+    """One glyph's decision rows (features, label from the GT ``meds`` in px), onto ``rows``."""
+    from calli.decompose.preprocess import prepare
+
+    prep = prepare(grey)
+    _label_work(prep, [prep.transform.to_work(m) - 0.5 for m in meds], rows)
+
+
+def _label_registered(grey: np.ndarray, ref, rows: dict) -> bool:
+    """:func:`_label` for a glyph of a font the medians were not drawn on: the reference strokes
+    registered onto it (:mod:`calli.decompose.reference`, as ``--char`` does) are its GT; False
+    (and no rows) where the registration is not trusted."""
+    from calli.decompose.preprocess import prepare
+    from calli.decompose.reference import decompose_reference
+    from calli.geometry import sample_stroke
+
+    prep = prepare(grey)
+    work, conf = decompose_reference(prep, ref)
+    if conf.problem() is not None:
+        return False
+    _label_work(prep, [sample_stroke(st, 1.0)[:, :2] - 0.5 for st in work.strokes], rows)
+    return True
+
+
+def _label_work(prep, work: list, rows: dict) -> None:
+    from calli.decompose import learned_seg_labels
+    from calli.decompose.skeleton import decompose_skeleton
+
+    pair, split, got = learned_seg_labels.recorders(work, 2.0)
+    decompose_skeleton(prep.mask, pair=pair, split=split)
+    for kind in rows:
+        rows[kind] += got[kind]
+
+
+#: The faces the gate learns: 0 a brush (the Kai faces the medians were drawn on), 1 print.
+GATE_FACES = {"kaiti": 0, "ukai": 0, "uming": 1, "noto-serif": 1, "noto-sans": 1}
+
+
+def _face_rows(chars: list, rng, augment: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`calli.decompose.learned_seg.face_features` of ``chars`` in every gate face (a
+    character a face lacks is skipped), and their labels."""
+    from calli.bench import build as kb
+    from calli.bench.train_order import _augment
+    from calli.decompose.learned_seg import face_features
+    from calli.decompose.preprocess import prepare
+    from calli.sources import FONTS, ensure_font
+
+    x, y = [], []
+    for face, label in GATE_FACES.items():
+        path, index = ensure_font(face), FONTS[face].index
+        for ch in chars:
+            img = kb.render_char(path, ch, kb.SIZE_PX, index=index) / 255.0
+            if img.min() > 0.5:
+                continue
+            grey = _augment(img, [], rng)[0] if augment else img
+            x.append(face_features(prepare(grey).mask))
+            y.append(label)
+    return np.array(x), np.array(y, float)
+
+
+def train_gate(chars: list, val: list, seed: int, log=print) -> tuple[dict, dict]:
+    """The face gate of :func:`calli.decompose.learned_seg.for_face`: a logistic regression
+    (full-batch gradient descent, a little L2) on augmented renders of ``chars`` in the gate
+    faces; its arrays and its accuracy per kind of face on ``val`` drawn plain and augmented."""
+    rng = np.random.default_rng(seed)
+    x, y = _face_rows(chars, rng, augment=True)
+    mu, sd = x.mean(0), x.std(0) + 1e-9
+    z = (x - mu) / sd
+    w, b = np.zeros(z.shape[1]), 0.0
+    for _ in range(3000):
+        g = 1 / (1 + np.exp(-(z @ w + b))) - y
+        w -= 0.5 * (z.T @ g / len(y) + 1e-3 * w)
+        b -= 0.5 * float(g.mean())
+    arrays = {
+        "gate.w": w.astype(np.float64),
+        "gate.b": np.array([b]),
+        "gate.mu": mu.astype(np.float64),
+        "gate.sd": sd.astype(np.float64),
+    }
+    scores = {"rows": len(y)}
+    for name, augment in (("plain", False), ("augmented", True)):
+        xv, yv = _face_rows(val, rng, augment)
+        said = ((xv - mu) / sd @ w + b) > 0
+        scores[name] = {
+            "brush_right": round(float((~said[yv == 0]).mean()), 4),
+            "print_right": round(float(said[yv == 1].mean()), 4),
+        }
+    log(f"gate: {scores}")
+    return arrays, scores
 
 
 def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, dict]:
@@ -176,6 +431,8 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     from calli.bench.mlp import cached_examples
     from calli.decompose import learned_seg
     from calli.io import write_atomic
+    from calli.resources import data_dir
+    from calli.sources import FONTS
 
     torch.set_num_threads(1)
     data = cached_examples(out_dir, resume, lambda: examples(cfg, log), log)
@@ -188,22 +445,34 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
         arrays.update(a)
         info[name] = i
         log(f"{name}: {i}")
-    if cfg.ensemble_with:  # ship the mean of this model's logits and the named weights'
+    gate_scores = None
+    if cfg.print_faces:  # the named weights decide brush glyphs, this model print ones
+        base = learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
+        chars = (data_dir() / "manifests" / f"{cfg.manifest}.txt").read_text("utf-8").split()
+        gate, gate_scores = train_gate(
+            chars[: min(cfg.glyphs, 3000) : 6], chars[4200:4400], cfg.seed, log
+        )
+        arrays = {**base, **{f"print.{k}": v for k, v in arrays.items()}, **gate}
+    elif cfg.ensemble_with:  # ship the mean of this model's logits and the named weights'
         base = learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
         arrays = {
             **{f"m0.{k}": v for k, v in base.items()},
             **{f"m1.{k}": v for k, v in arrays.items()},
         }
-    weights = out_dir / f"{WEIGHTS}.safetensors"
+    weights = out_dir / f"{WEIGHTS if cfg.print_faces else 'seg-v3'}.safetensors"
     save_file(arrays, str(weights))
     card = {
         "format": "calli.seg-model",
-        "version": 3,
+        "version": 4 if cfg.print_faces else 3,
         "config": asdict(cfg),
         "model": {
             "kind": "three MLPs over spur, junction-pair and corner features"
             + (
-                f"; the mean of two members' logits (m0: {cfg.ensemble_with}, m1: this run's)"
+                f"; a face gate (logistic, gate.*) sends brush glyphs to {cfg.ensemble_with}'s"
+                " members (m0, m1: the mean of their logits) and print glyphs to this run's"
+                " (print.*)"
+                if cfg.print_faces
+                else f"; the mean of two members' logits (m0: {cfg.ensemble_with}, m1: this run's)"
                 if cfg.ensemble_with
                 else ""
             ),
@@ -221,8 +490,17 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
             "characters_trained": int(data["stats"][2]) if len(data["stats"]) > 2 else cfg.glyphs,
             "complex_renders": f"{cfg.complex_renders} augmented renders of each character of"
             f" >= {COMPLEX_MIN} strokes, 1 of the others",
-            "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces",
-            "fonts": ["AR PL KaitiM GB", "AR PL UKai CN (where outline IoU >= 0.97)"],
+            "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces"
+            + (
+                "; in the print faces, the medians registered onto the glyph as the known-"
+                "character mode does (calli.decompose.reference), untrusted registrations"
+                " skipped"
+                if cfg.print_faces
+                else ""
+            ),
+            "fonts": ["AR PL KaitiM GB", "AR PL UKai CN (where outline IoU >= 0.97)"]
+            + [f"{FONTS[f].family} ({cfg.print_glyphs} characters)" for f in cfg.print_faces],
+            "compounds": cfg.composites,
             "augmentation": "as calli.bench.train_order._augment",
             "glyphs_rendered": int(data["stats"][0]),
         },
@@ -231,7 +509,7 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
             "data": round(float(data["stats"][1]), 1),
             "training": round(time.time() - t0, 1),
         },
-        "scores": info,
+        "scores": {**info, **({"gate": gate_scores} if gate_scores else {})},
         "decoding": {
             k: getattr(learned_seg, k)
             for k in ("SURE", "CORNER_SURE", "SPUR_P", "PRUNE_PX", "STUB_K")

@@ -111,13 +111,37 @@ def train_seg(
     glyphs: Annotated[int, typer.Option("--glyphs", min=10, help="train_5000 characters.")] = 4000,
     epochs: Annotated[int, typer.Option("--epochs", min=1)] = 60,
     seed: Annotated[int, typer.Option("--seed")] = 1,
+    composites: Annotated[
+        int, typer.Option("--composites", min=0, help="Synthetic compounds of the characters.")
+    ] = 0,
+    print_faces: Annotated[
+        str, typer.Option("--print-faces", help="Comma-separated print faces ('' for none).")
+    ] = "uming,noto-serif,noto-sans",
+    print_glyphs: Annotated[
+        int, typer.Option("--print-glyphs", min=0, help="Training characters per print face.")
+    ] = 800,
+    ensemble_with: Annotated[
+        str, typer.Option("--ensemble-with", help="Weights shipped beside the new model.")
+    ] = "seg-v3",
     resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
 ) -> None:
     """Train the learned segmentation (junction pairs, corner cuts) on hanzi-writer-data."""
     with handled():
         from calli.bench.train_seg import SegConfig, train
+        from calli.sources import font_spec
 
-        cfg = SegConfig(glyphs=glyphs, epochs=epochs, seed=seed)
+        faces = tuple(f.strip() for f in print_faces.split(",") if f.strip())
+        for face in faces:
+            font_spec(face)  # an unknown face fails here, before any work
+        cfg = SegConfig(
+            glyphs=glyphs,
+            epochs=epochs,
+            seed=seed,
+            composites=composites,
+            print_faces=faces,
+            print_glyphs=print_glyphs,
+            ensemble_with=ensemble_with,
+        )
         path = train(cfg, out, resume=resume, log=log)
         log(f"weights: {path} (copy it and its .json card to weights/ to ship them)")
 

@@ -22,7 +22,7 @@ import numpy as np
 from calli.decompose.learned import mlp
 from calli.errors import InputError
 
-WEIGHTS_NAME = "seg-v3"
+WEIGHTS_NAME = "seg-v4"
 WORK = 256.0
 N_JUNCTION = 17
 N_CORNER = 16
@@ -313,6 +313,47 @@ def load(path: str | None = None) -> dict[str, np.ndarray]:
     return load_file(str(p))
 
 
+def face_features(mask: np.ndarray) -> np.ndarray:
+    """What tells a print face (Song, Hei, Ming) from a brush face (Kai) in a glyph's working
+    mask (N_FACE,): the edges' direction histogram (36 bins of 5°, weighted by the gradient:
+    print faces put their edges at 0° and 90°, a brush's 横 rise to the right), the log median
+    ink depth, its spread over its mean and the ink's share of the canvas."""
+    import cv2
+
+    soft = cv2.GaussianBlur(mask.astype(np.float32), (5, 5), 1.0)
+    gx = cv2.Sobel(soft, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(soft, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.hypot(gx, gy)
+    edge = mag > 0.2
+    angle = np.degrees(np.arctan2(gy[edge], gx[edge])) % 180
+    hist = np.histogram(angle, bins=36, range=(0, 180), weights=mag[edge])[0]
+    hist = hist / max(float(hist.sum()), 1e-9)
+    depth = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    inner = depth[depth > 0]
+    if not len(inner):
+        return np.r_[hist, 0.0, 0.0, 0.0]
+    spread = float(inner.std() / max(float(inner.mean()), 1e-9))
+    return np.r_[hist, np.log(np.median(inner) + 1), spread, mask.mean()]
+
+
+N_FACE = 39
+
+
+def is_print(w: dict[str, np.ndarray], mask: np.ndarray) -> bool:
+    """The face gate's verdict (logistic over :func:`face_features`): a print face?"""
+    z = (face_features(mask) - w["gate.mu"]) / w["gate.sd"]
+    return float(z @ w["gate.w"] + w["gate.b"][0]) > 0
+
+
+def for_face(w: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    """The members that decide this glyph: weights with a face gate (seg-v4) hold a brush
+    ensemble (``m0.…``, ``m1.…``, trained on the Kai faces) and a print member (``print.…``,
+    trained on print faces too); the gate picks one. Other weights decide every glyph."""
+    if "gate.w" not in w or not is_print(w, mask):
+        return w
+    return {k.removeprefix("print."): v for k, v in w.items() if k.startswith("print.")}
+
+
 def logit(x: np.ndarray, w: dict[str, np.ndarray], kind: str) -> np.ndarray:
     """The ``kind`` model's logits (spur, junction, corner); for an ensemble (seg-v3: arrays
     ``m0.…``, ``m1.…``, one set per member), the mean of its members' logits."""
@@ -457,7 +498,7 @@ def decompose(
     the junction model must be to overrule the rules; ``corner_sure`` the corner model)."""
     from calli.decompose.skeleton import decompose_skeleton
 
-    w = load(path)
+    w = for_face(load(path), mask)
     detours: dict = {}
     pair = learned_pair(w, sure, spur_p, detours)
     split = learned_split(w, corner_sure, detours)
