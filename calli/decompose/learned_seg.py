@@ -320,7 +320,9 @@ def face_features(mask: np.ndarray) -> np.ndarray:
     ink depth, its spread over its mean and the ink's share of the canvas."""
     import cv2
 
-    soft = cv2.GaussianBlur(mask.astype(np.float32), (5, 5), 1.0)
+    h, w = mask.shape
+    # at half size (a quarter of the pixels): the area mean is the blur the gradient needs
+    soft = cv2.resize(mask.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
     gx = cv2.Sobel(soft, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(soft, cv2.CV_32F, 0, 1, ksize=3)
     mag = np.hypot(gx, gy)
@@ -328,7 +330,7 @@ def face_features(mask: np.ndarray) -> np.ndarray:
     angle = np.degrees(np.arctan2(gy[edge], gx[edge])) % 180
     hist = np.histogram(angle, bins=36, range=(0, 180), weights=mag[edge])[0]
     hist = hist / max(float(hist.sum()), 1e-9)
-    depth = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    depth = 2 * cv2.distanceTransform((soft >= 0.5).astype(np.uint8), cv2.DIST_L2, 5)
     inner = depth[depth > 0]
     if not len(inner):
         return np.r_[hist, 0.0, 0.0, 0.0]
