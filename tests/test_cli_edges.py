@@ -19,6 +19,7 @@ runner = CliRunner()
 COMMANDS = [
     ["decompose"], ["refine"], ["render"], ["write"], ["calibrate", "ladder"], ["emulate"],
     ["bench"], ["validate"], ["example"], ["train", "decompose"], ["train", "refine"],
+    ["train", "seg"],
 ]  # fmt: skip
 
 
@@ -47,6 +48,12 @@ def test_a_bad_spec_is_a_usage_error():
 def test_an_option_checked_in_the_command_is_a_usage_error_not_an_internal_one(tmp_path):
     res = run("render", str(YONG), "--width", "eighty", "-o", str(tmp_path / "x.svg"))
     assert res.exit_code in (1, 2) and "internal error" not in res.stderr
+
+
+def test_an_unknown_print_face_is_one_line_before_any_training(tmp_path):
+    res = run("train", "seg", "--out", str(tmp_path / "run"), "--print-faces", "uming,nope")
+    assert res.exit_code == 1 and res.stderr.count("\n") == 1 and "'nope'" in res.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_a_huge_image_is_refused_from_its_header(tmp_path):
