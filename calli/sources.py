@@ -141,14 +141,20 @@ def ensure_npm(package: str, version: str) -> Path:
     return root / "package"
 
 
-def font_spec(name: str) -> FontSpec:
-    """A font by key ("kaiti", "ukai") or by family name, case-insensitive."""
+def font_key(name: str) -> str:
+    """The key in :data:`FONTS` of a font named by key ("kaiti", "noto-serif"), family or
+    Debian package, case-insensitive (a package of two faces names its first)."""
     key = name.strip().lower()
     for k, spec in FONTS.items():
         if key in (k, spec.family.lower(), spec.package):
-            return spec
+            return k
     known = ", ".join(f"{k} ({s.family})" for k, s in FONTS.items())
     raise CalliError(f"unknown font {name!r}; known: {known}")
+
+
+def font_spec(name: str) -> FontSpec:
+    """A font of :data:`FONTS` by key, family or package name (:func:`font_key`)."""
+    return FONTS[font_key(name)]
 
 
 def ensure_font(name: str = "kaiti") -> Path:

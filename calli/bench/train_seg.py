@@ -32,6 +32,13 @@ COMPOUND_VAL_SEED = 2026
 LAYOUTS = {2: ("lr", "lr", "tb"), 3: ("lmr", "tmb", "l|tb", "t|lr")}
 
 
+def _manifest_chars(name: str = "train_5000") -> list[str]:
+    """The characters of a training manifest, in its order."""
+    from calli.resources import data_dir
+
+    return (data_dir() / "manifests" / f"{name}.txt").read_text("utf-8").split()
+
+
 def _stroke_counts(chars: list) -> dict:
     from calli.bench import build as kb
     from calli.sources import hanzi_writer_dir
@@ -74,19 +81,15 @@ def selected_glyphs(args, font: str = "kaiti") -> list[tuple[str, np.ndarray, li
     synthetic compounds (:func:`compose`) of validation characters (4000–4999, which no model
     trains on), the same N for the same seed."""
     from calli.bench import build as kb
-    from calli.resources import data_dir
-    from calli.sources import ensure_font, hanzi_writer_dir
+    from calli.sources import FONTS, ensure_font, hanzi_writer_dir
 
     if args.compounds:
-        manifest = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
-        chars = manifest[VALIDATION_START:]
+        chars = _manifest_chars()[VALIDATION_START:]
         hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
         made = composite_glyphs(
             chars, args.compounds, COMPOUND_VAL_SEED, {font: ensure_font(font)}, hw, 0.0, font
         )
         return [(f"{layout}:{name}", grey, meds) for grey, meds, layout, name in made]
-    from calli.sources import FONTS
-
     chars = selected_chars(args)
     hw = kb.read_hanzi_writer(hanzi_writer_dir(), chars)
     path, index = ensure_font(font), FONTS[font].index
@@ -111,10 +114,9 @@ def validation_chars(
     trained on), ``"train"`` its part held out of 0–3999 (seg-v2 trained on it, seg-v3 did
     not), ``"all"`` both."""
     from calli.bench import build as kb
-    from calli.resources import data_dir
     from calli.sources import hanzi_writer_dir
 
-    chars = (data_dir() / "manifests" / "train_5000.txt").read_text("utf-8").split()
+    chars = _manifest_chars()
     if complex:
         held, val = complex_split(chars)
         return {"val": val, "train": held, "all": held + val}[complex]
@@ -159,10 +161,9 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     from calli.bench import build as kb
     from calli.bench.train_order import _augment
     from calli.errors import UsageError
-    from calli.resources import data_dir
     from calli.sources import FONTS, ensure_font, hanzi_writer_dir
 
-    chars = (data_dir() / "manifests" / f"{cfg.manifest}.txt").read_text("utf-8").split()
+    chars = _manifest_chars(cfg.manifest)
     if cfg.glyphs > VALIDATION_START:
         raise UsageError(f"at most {VALIDATION_START} training characters (the rest validate)")
     held = set(complex_split(chars)[0]) if cfg.hold_out_complex else set()
@@ -431,7 +432,6 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     from calli.bench.mlp import cached_examples
     from calli.decompose import learned_seg
     from calli.io import write_atomic
-    from calli.resources import data_dir
     from calli.sources import FONTS
 
     torch.set_num_threads(1)
@@ -448,7 +448,7 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     gate_scores = None
     if cfg.print_faces:  # the named weights decide brush glyphs, this model print ones
         base = learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
-        chars = (data_dir() / "manifests" / f"{cfg.manifest}.txt").read_text("utf-8").split()
+        chars = _manifest_chars(cfg.manifest)
         gate, gate_scores = train_gate(
             chars[: min(cfg.glyphs, 3000) : 6], chars[4200:4400], cfg.seed, log
         )

@@ -128,11 +128,10 @@ def train_seg(
     """Train the learned segmentation (junction pairs, corner cuts) on hanzi-writer-data."""
     with handled():
         from calli.bench.train_seg import SegConfig, train
-        from calli.sources import FONTS, font_spec
+        from calli.sources import font_key
 
-        # by key (a family or package name also names one); an unknown face fails here
-        keys = {id(spec): k for k, spec in FONTS.items()}
-        faces = tuple(keys[id(font_spec(f))] for f in print_faces.split(",") if f.strip())
+        # the training looks faces up by key; an unknown one fails here, before any work
+        faces = tuple(font_key(f) for f in print_faces.split(",") if f.strip())
         cfg = SegConfig(
             glyphs=glyphs,
             epochs=epochs,
