@@ -35,39 +35,31 @@ from calli.decompose.skeleton_graph import pair_branches
 from calli.decompose.spec import DecomposeSpec
 
 
-def oracle_hooks(medians_work, r_scale: float = 2.0):
+def oracle_hooks(medians_work, r_scale: float = 2.0, matched: bool = False):
     """(pair, split) deciding as the GT labels say; where a piece has no label, the rules."""
-    from scipy.spatial import cKDTree
-
     from calli.decompose.polyline import path_length
-    from calli.geometry import resample_polyline
 
-    dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
+    lab = labels.Labeller(medians_work, r_scale, matched)
 
     def pair(g, dt):
         from calli.decompose.polyline import radius_at
 
+        lab.on_graph(g, dt)
         ids_at = {}
         for node, hes, _dirs, r, _rule in learned_seg.junctions(g, dt):
-            tol = labels.LABEL_TOL * max(r, r_scale)
-            ids_at[node] = {
-                he: labels.which_stroke(learned_seg.branch_points(g, he, r), dense, tol)
-                for he in hes
-            }
+            ids_at[node] = {he: lab.stroke(learned_seg.branch_points(g, he, r), r) for he in hes}
         deg = g.degrees()
         for he, _x in learned_seg.spur_candidates(g, dt):
             e = g.edges[he[0]]
             node = e.u if he[1] == 0 else e.v
             r = max(radius_at(dt, g.centre[node]), r_scale)
-            if labels.spur_label(g, he, dense, r, ids_at[node]) > 0.5 and deg[node] > 2:
+            if labels.spur_label(g, he, lab.dense, r, ids_at[node]) > 0.5 and deg[node] > 2:
                 e.alive = False
                 deg[e.u] -= 1
                 deg[e.v] -= 1
         link = pair_branches(g, dt)
         for _node, hes, dirs, r, _rule in learned_seg.junctions(g, dt):
-            tol = labels.LABEL_TOL * max(r, r_scale)
-            pts = [learned_seg.branch_points(g, he, r) for he in hes]
-            ids = [labels.which_stroke(p, dense, tol) for p in pts]
+            ids = [lab.stroke(learned_seg.branch_points(g, he, r), r) for he in hes]
             if min(ids) < 0:
                 continue  # some branch follows no GT stroke: keep the rules at this node
             for he in hes:
@@ -86,17 +78,16 @@ def oracle_hooks(medians_work, r_scale: float = 2.0):
                     link[hes[i]], link[hes[j]] = hes[j], hes[i]
         return link
 
-    def split(pts, eps, min_piece):
+    def split(pts, eps, min_piece, dt=None):
         if len(pts) < 3:
             return [pts]
         vs, _arc, rule_cuts, r_med = learned_seg.corner_candidates(pts, eps, min_piece)
-        tol = labels.LABEL_TOL * max(r_med, r_scale)
         cuts = [0]
         for k in range(1, len(vs) - 1):
             lo, mid, hi = vs[k - 1], vs[k], vs[k + 1]
             c = max(1, int(r_med))
-            a = labels.which_stroke(pts[lo : max(lo + 1, mid - c)], dense, tol)
-            b = labels.which_stroke(pts[min(hi, mid + c) : hi + 1], dense, tol)
+            a = lab.stroke(pts[lo : max(lo + 1, mid - c)], r_med)
+            b = lab.stroke(pts[min(hi, mid + c) : hi + 1], r_med)
             if (a != b) if (a >= 0 and b >= 0) else (mid in rule_cuts):
                 cuts.append(mid)
         cuts.append(len(pts) - 1)
@@ -158,6 +149,9 @@ def main() -> None:
     ap.add_argument("--weights", default=None, help="segmentation weights (default: shipped)")
     ap.add_argument("--fit", action="store_true", help="fit the geometry (slower; count same)")
     ap.add_argument("--pictures", default=None)
+    ap.add_argument(
+        "--matched", action="store_true", help="oracle labels by the medians' graph paths"
+    )
     a = ap.parse_args()
     spec = DecomposeSpec("learned", fit=a.fit)
     w = learned_seg.load(a.weights)
@@ -172,7 +166,7 @@ def main() -> None:
     for ch, grey, meds in selected_glyphs(a):
         prep = prepare(grey)
         work = [prep.transform.to_work(m) - 0.5 for m in meds]
-        o_pair, o_split = oracle_hooks(work)
+        o_pair, o_split = oracle_hooks(work, matched=a.matched)
         pred, _, ev = run(grey, meds, *model, spec, order=True)
         totals["glyphs"] += 1
         totals["count_exact"] += ev["count_exact"]

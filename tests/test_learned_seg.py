@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from calli.decompose import learned_seg, learned_seg_labels
+from calli.decompose import learned_seg, learned_seg_labels, learned_seg_rows
 from calli.decompose.skeleton import decompose_skeleton
 
 
@@ -25,6 +25,32 @@ def test_recorder_labels_a_crossing():
     bent = [y for turn, y in labels if turn > 60]
     assert straight == [1.0, 1.0] and set(bent) == {0.0}
     assert all(len(x) == learned_seg.N_JUNCTION for x, _ in rows["junction"])
+
+
+@pytest.mark.parametrize("matched", [False, True])
+def test_recorder_labels_a_crossing_either_way(matched):
+    medians = [np.array([[30.0, 127], [225, 127]]), np.array([[128.0, 30], [128, 225]])]
+    pair, split, rows = learned_seg_labels.recorders(medians, 2.0, matched)
+    decompose_skeleton(_cross_mask(), pair=pair, split=split)
+    labels = sorted((round(x[0] * 180), y) for x, y in rows["junction"])
+    assert [y for _, y in labels] == [1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+
+
+def test_matched_paths_follow_their_medians_over_the_skeleton():
+    from scipy.spatial import cKDTree
+
+    from calli.decompose.skeleton import skeleton_graph_of
+
+    _, dt, _, _, g = skeleton_graph_of(_cross_mask())
+    medians = [np.array([[30.0, 127], [225, 127]]), np.array([[128.0, 30], [128, 225]])]
+    paths = learned_seg_labels.matched_paths(g, dt, medians, 2.0)
+    for m, p in zip(medians, paths, strict=True):
+        assert len(p) > 100
+        assert cKDTree(np.linspace(m[0], m[1], 400)).query(p)[0].max() < 4
+        assert np.linalg.norm(p[0] - m[0]) < 15 and np.linalg.norm(p[-1] - m[-1]) < 15
+    # the two paths share the crossing and nothing else
+    shared = cKDTree(paths[0]).query(paths[1])[0] < 1.0
+    assert 0 < shared.sum() < 15
 
 
 def test_corner_rows_label_a_turn_between_two_strokes():
@@ -168,14 +194,19 @@ def test_an_ensembles_logit_is_its_members_mean():
     assert np.allclose(learned_seg.logit(x, both, "corner"), (one + two) / 2)
 
 
-def test_shipped_segmentation_keeps_seg_v3_for_brush_glyphs_behind_a_face_gate():
+def test_shipped_segmentation_keeps_seg_v4s_gate_and_print_member():
+    """seg-v5: two brush members that read the ink grid, seg-v4's face gate and print member."""
     w = learned_seg.load()
-    v3 = learned_seg.load(str(learned_seg.weights_path("seg-v3")))
-    v2 = learned_seg.load(str(learned_seg.weights_path("seg-v2")))
-    assert all(np.array_equal(w[k], v) for k, v in v3.items())  # m0 (seg-v2), m1
-    assert all(np.array_equal(w[f"m0.{k}"], v) for k, v in v2.items())
-    assert any(k.startswith("print.corner.") for k in w)
+    v4 = learned_seg.load(str(learned_seg.weights_path("seg-v4")))
+    kept = {k: v for k, v in v4.items() if k.startswith(("print.", "gate."))}
+    assert kept and all(np.array_equal(w[k], v) for k, v in kept.items())
     assert w["gate.w"].shape == w["gate.mu"].shape == (learned_seg.N_FACE,)
+    for m in ("m0", "m1"):
+        assert w[f"{m}.junction.mean"].shape == (learned_seg.N_JUNCTION,)
+        assert w[f"{m}.corner.mean"].shape == (learned_seg.N_CORNER,)
+        assert w[f"{m}.spur.mean"].shape == (learned_seg.N_SPUR,)
+    assert not any(k.startswith("m2.") for k in w)
+    assert w["print.corner.mean"].shape == (16,)  # seg-v4's member reads the columns before
 
 
 def test_the_face_gate_hands_a_glyph_to_one_member_set():
@@ -217,3 +248,19 @@ def test_the_shipped_gate_tells_kai_from_print_faces():
         for face, (p, i) in fonts.items()
     }
     assert said == {"kaiti": [False] * 4, "noto-serif": [True] * 4, "uming": [True] * 4}
+
+
+def test_ink_grid_reads_the_ink_around_a_point():
+    from scipy.ndimage import distance_transform_edt
+
+    m = np.zeros((64, 64), bool)
+    m[30:35, :] = True  # a 横 five pixels thick through y = 32
+    dt = distance_transform_edt(m)
+    grid = learned_seg.ink_grid(dt, (32.0, 32.0), 4.0).reshape(learned_seg_rows.GRID, -1)
+    mid = learned_seg_rows.GRID // 2
+    assert (grid[mid] > 0).all()  # the row through the point lies on the ink
+    assert not np.delete(grid, mid, axis=0).any()  # the others, 5 px and more away, do not
+    assert grid.max() <= 1.0
+    # off the canvas reads as no ink; without a distance transform, no ink at all
+    assert not learned_seg.ink_grid(dt, (-100.0, -100.0), 2.0).any()
+    assert not learned_seg.ink_grid(None, (32.0, 32.0), 2.0).any()

@@ -78,21 +78,21 @@ def test_batched_rows_are_the_reference_features(k):
     # corners, on every chain the skeleton splits
     seen = []
 
-    def split(pts, eps, min_piece):
-        seen.append((pts, eps, min_piece))
+    def split(pts, eps, min_piece, dt=None):
+        seen.append((pts, eps, min_piece, dt))
         return split_by_grammar(pts, eps, min_piece)
 
     decompose_skeleton(masks[k], split=split)
     n_corners = 0
-    for pts, eps, min_piece in seen:
+    for pts, eps, min_piece, dt in seen:
         if len(pts) < 3:
             continue
-        vs, x, rule_cut = rows.corner_rows(pts, eps, min_piece)
+        vs, x, rule_cut = rows.corner_rows(pts, eps, min_piece, dt)
         ref_vs, arc, ref_cuts, r_med = learned_seg.corner_candidates(pts, eps, min_piece)
         assert list(vs) == list(ref_vs)
         assert rule_cut == [v in ref_cuts for v in vs[1:-1]]
         want = [
-            learned_seg.corner_features(pts, vs, c, arc, ref_cuts, r_med)
+            learned_seg.corner_features(pts, vs, c, arc, ref_cuts, r_med, dt)
             for c in range(1, len(vs) - 1)
         ]
         assert np.array_equal(x, np.array(want).reshape(-1, learned_seg.N_CORNER))

@@ -20,7 +20,7 @@ import numpy as np
 
 #: train_5000 characters from here on are the validation slice: never trained on.
 VALIDATION_START = 4000
-WEIGHTS = "seg-v4"
+WEIGHTS = "seg-v5"
 #: Characters with at least this many GT strokes are complex (kaiti200's merges come from them).
 COMPLEX_MIN = 16
 #: Every this-th complex character of 0–3999 is held out of training too (seg-v3 on).
@@ -129,6 +129,9 @@ def validation_chars(
 
 @dataclass(frozen=True)
 class SegConfig:
+    """The recipe of the learned segmentation; the defaults are seg-v5's (see
+    :func:`train` for seg-v2, seg-v3 and seg-v4's)."""
+
     manifest: str = "train_5000"
     glyphs: int = 4000
     ukai_share: float = 0.3
@@ -140,21 +143,34 @@ class SegConfig:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     #: Renders of each complex training character (≥ COMPLEX_MIN strokes), each augmented
-    #: anew; 1 is seg-v2's recipe.
-    complex_renders: int = 3
-    #: Hold every COMPLEX_EVERY-th complex character of the training range out (seg-v2: no).
-    hold_out_complex: bool = True
-    #: Ship the mean of this model's logits and those of these weights (seg-v3: seg-v2's);
-    #: with ``print_faces``, these weights decide brush glyphs and this model print ones
-    #: (seg-v4: seg-v3's, behind a face gate).
-    ensemble_with: str = "seg-v3"
+    #: anew (seg-v3's second member and seg-v4's print member: 3).
+    complex_renders: int = 1
+    #: Hold every COMPLEX_EVERY-th complex character of the training range out (seg-v3's
+    #: second member and seg-v4's print member: yes).
+    hold_out_complex: bool = False
+    #: Brush members trained here, seeds ``seed``, ``seed + 1``, …, each on its own renders,
+    #: the mean of their logits deciding (seg-v5: 2); with 1, the one model of earlier recipes.
+    members: int = 2
+    #: Weights shipped beside this run's model. With ``members`` ≥ 2: the face gate and print
+    #: member of these (seg-v5: seg-v4's). With ``print_faces``: these decide brush glyphs and
+    #: this model print ones (seg-v4: seg-v3's). Otherwise: the mean of this model's logits and
+    #: theirs (seg-v3: seg-v2's).
+    ensemble_with: str = "seg-v4"
     #: Synthetic compounds of training characters (:func:`compose`) added to the plain glyphs
     #: (seg-v3: none).
     composites: int = 0
     #: Print faces (keys of :data:`calli.sources.FONTS`) added with ``print_glyphs`` training
-    #: characters each, labelled by the reference strokes registered onto them (seg-v3: none).
-    print_faces: tuple[str, ...] = ("uming", "noto-serif", "noto-sans")
+    #: characters each, labelled by the reference strokes registered onto them (seg-v4).
+    print_faces: tuple[str, ...] = ()
     print_glyphs: int = 800
+    #: Label pieces by each median's path over the skeleton graph
+    #: (:func:`calli.decompose.learned_seg_labels.matched_paths`; seg-v5) instead of the
+    #: nearest median (seg-v1…v4).
+    matched_labels: bool = True
+    #: Junction and corner models read the ink around the decision too
+    #: (:func:`calli.decompose.learned_seg.ink_grid`; seg-v5); without, only the columns
+    #: before it (seg-v1…v4).
+    context_grid: bool = True
 
 
 def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
@@ -183,7 +199,7 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
             if key == "ukai" and kb.outline_iou(img, hw[ch]["strokes"]) < 0.97:
                 continue
             meds = [kb.to_px(m) for m in hw[ch]["medians"]]
-            _label(*_augment(img / 255.0, meds, rng), rows)
+            _label(*_augment(img / 255.0, meds, rng), rows, cfg.matched_labels)
             n_glyphs += 1
         if (k + 1) % 250 == 0:
             log(f"{k + 1}/{len(chars)} characters, {n_glyphs} glyphs, {time.time() - t0:.0f} s")
@@ -192,7 +208,7 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(cfg.seed + 1)
     made = composite_glyphs(chars, cfg.composites, cfg.seed + 2, fonts, hw, cfg.ukai_share)
     for k, (grey, meds, _, _) in enumerate(made):
-        _label(*_augment(grey, meds, rng), rows)
+        _label(*_augment(grey, meds, rng), rows, cfg.matched_labels)
         n_glyphs += 1
         if (k + 1) % 250 == 0:
             log(f"{k + 1}/{cfg.composites} compounds, {time.time() - t0:.0f} s")
@@ -207,7 +223,7 @@ def examples(cfg: SegConfig, log=print) -> dict[str, np.ndarray]:
             for ch in rng.choice(chars, cfg.print_glyphs, replace=False):
                 img = kb.render_char(path, ch, kb.SIZE_PX, index=index)
                 grey, _ = _augment(img / 255.0, [], rng)
-                ok = _label_registered(grey, lookup(ch), rows)
+                ok = _label_registered(grey, lookup(ch), rows, cfg.matched_labels)
                 n_glyphs += ok
                 skipped += not ok
             log(f"{face}: {n_glyphs} glyphs, {skipped} untrusted, {time.time() - t0:.0f} s")
@@ -318,15 +334,15 @@ def composite_glyphs(
         yield grey, meds, layout, "".join(picked)
 
 
-def _label(grey: np.ndarray, meds: list, rows: dict) -> None:
+def _label(grey: np.ndarray, meds: list, rows: dict, matched: bool = False) -> None:
     """One glyph's decision rows (features, label from the GT ``meds`` in px), onto ``rows``."""
     from calli.decompose.preprocess import prepare
 
     prep = prepare(grey)
-    _label_work(prep, [prep.transform.to_work(m) - 0.5 for m in meds], rows)
+    _label_work(prep, [prep.transform.to_work(m) - 0.5 for m in meds], rows, matched)
 
 
-def _label_registered(grey: np.ndarray, ref, rows: dict) -> bool:
+def _label_registered(grey: np.ndarray, ref, rows: dict, matched: bool = False) -> bool:
     """:func:`_label` for a glyph of a font the medians were not drawn on: the reference strokes
     registered onto it (:mod:`calli.decompose.reference`, as ``--char`` does) are its GT; False
     (and no rows) where the registration is not trusted."""
@@ -338,15 +354,15 @@ def _label_registered(grey: np.ndarray, ref, rows: dict) -> bool:
     work, conf = decompose_reference(prep, ref)
     if conf.problem() is not None:
         return False
-    _label_work(prep, [sample_stroke(st, 1.0)[:, :2] - 0.5 for st in work.strokes], rows)
+    _label_work(prep, [sample_stroke(st, 1.0)[:, :2] - 0.5 for st in work.strokes], rows, matched)
     return True
 
 
-def _label_work(prep, work: list, rows: dict) -> None:
+def _label_work(prep, work: list, rows: dict, matched: bool = False) -> None:
     from calli.decompose import learned_seg_labels
     from calli.decompose.skeleton import decompose_skeleton
 
-    pair, split, got = learned_seg_labels.recorders(work, 2.0)
+    pair, split, got = learned_seg_labels.recorders(work, 2.0, matched)
     decompose_skeleton(prep.mask, pair=pair, split=split)
     for kind in rows:
         rows[kind] += got[kind]
@@ -425,50 +441,109 @@ def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, 
     return arrays, {"dims": dims, "rows": len(y), "positives": float(y.mean()), **scores}
 
 
+#: The junction and corner rows' columns before the ink grid (what seg-v1…v4 read).
+PLAIN_COLUMNS = {"spur": None, "junction": 17, "corner": 16}
+
+
+def _fit_members(cfg: SegConfig, out_dir: Path, resume: bool, log) -> tuple[dict, dict, dict]:
+    """One model (``members`` = 1, in ``out_dir``) or ``members`` of them (seeds ``seed``, …,
+    each with its renders and checkpoints in ``out_dir/m<k>``): (arrays, scores, data stats)."""
+    from dataclasses import replace
+
+    from calli.bench.mlp import cached_examples
+
+    runs = (
+        [(cfg, out_dir, "")]
+        if cfg.members == 1
+        else [
+            (replace(cfg, seed=cfg.seed + k), out_dir / f"m{k}", f"m{k}.")
+            for k in range(cfg.members)
+        ]
+    )
+    arrays, info = {}, {}
+    stats = {"glyphs": 0, "data_s": 0.0, "characters": 0, "fit_s": 0.0}
+    for sub, folder, prefix in runs:
+        data = cached_examples(folder, resume, lambda sub=sub: examples(sub, log), log)
+        stats["glyphs"] += int(data["stats"][0])
+        stats["data_s"] += float(data["stats"][1])
+        stats["characters"] = int(data["stats"][2]) if len(data["stats"]) > 2 else cfg.glyphs
+        t0 = time.time()
+        for name in ("spur", "junction", "corner"):
+            x = data[f"{name}.x"]
+            if not cfg.context_grid and PLAIN_COLUMNS[name]:
+                x = x[:, : PLAIN_COLUMNS[name]]
+            a, i = fit_mlp(x, data[f"{name}.y"], sub, folder / f"{name}.pt", resume, log, name)
+            arrays.update({prefix + k: v for k, v in a.items()})
+            info[prefix + name] = i
+            log(f"{prefix}{name}: {i}")
+        stats["fit_s"] += time.time() - t0
+    return arrays, info, stats
+
+
 def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path:
+    """Train the learned segmentation and write its weights and card into ``out_dir``.
+
+    seg-v5 is the defaults. seg-v4: ``members=1, complex_renders=3, hold_out_complex=True,
+    print_faces=("uming", "noto-serif", "noto-sans"), ensemble_with="seg-v3",
+    matched_labels=False, context_grid=False``; seg-v3: the same without print faces and with
+    ``ensemble_with="seg-v2"``; seg-v2: ``members=1, matched_labels=False, context_grid=False,
+    ensemble_with=""``."""
     import torch
     from safetensors.numpy import save_file
 
-    from calli.bench.mlp import cached_examples
     from calli.decompose import learned_seg
+    from calli.errors import UsageError
     from calli.io import write_atomic
     from calli.sources import FONTS
 
+    if cfg.members < 1 or (cfg.members > 1 and cfg.print_faces):
+        raise UsageError("print faces train one member (members 1); brush members need none")
     torch.set_num_threads(1)
-    data = cached_examples(out_dir, resume, lambda: examples(cfg, log), log)
-    t0 = time.time()
-    arrays, info = {}, {}
-    for name in ("spur", "junction", "corner"):
-        a, i = fit_mlp(
-            data[f"{name}.x"], data[f"{name}.y"], cfg, out_dir / f"{name}.pt", resume, log, name
-        )
-        arrays.update(a)
-        info[name] = i
-        log(f"{name}: {i}")
+    arrays, info, stats = _fit_members(cfg, out_dir, resume, log)
+    t0 = time.time() - stats["fit_s"]  # the training time: the fits, then the gate
     gate_scores = None
-    if cfg.print_faces:  # the named weights decide brush glyphs, this model print ones
-        base = learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
+    base = (
+        learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
+        if cfg.ensemble_with
+        else {}
+    )
+    if cfg.members > 1:  # the members decide brush glyphs; the named weights' gate, print ones
+        arrays.update({k: v for k, v in base.items() if k.startswith(("print.", "gate."))})
+        version = 5
+    elif cfg.print_faces:  # the named weights decide brush glyphs, this model print ones
         chars = _manifest_chars(cfg.manifest)
         gate, gate_scores = train_gate(
             chars[: min(cfg.glyphs, 3000) : 6], chars[4200:4400], cfg.seed, log
         )
         arrays = {**base, **{f"print.{k}": v for k, v in arrays.items()}, **gate}
+        version = 4
     elif cfg.ensemble_with:  # ship the mean of this model's logits and the named weights'
-        base = learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
         arrays = {
             **{f"m0.{k}": v for k, v in base.items()},
             **{f"m1.{k}": v for k, v in arrays.items()},
         }
-    weights = out_dir / f"{WEIGHTS if cfg.print_faces else 'seg-v3'}.safetensors"
+        version = 3
+    else:
+        version = 2
+    weights = out_dir / f"seg-v{version}.safetensors"
     save_file(arrays, str(weights))
     card = {
         "format": "calli.seg-model",
-        "version": 4 if cfg.print_faces else 3,
+        "version": version,
         "config": asdict(cfg),
         "model": {
             "kind": "three MLPs over spur, junction-pair and corner features"
             + (
-                f"; a face gate (logistic, gate.*) sends brush glyphs to {cfg.ensemble_with}'s"
+                " (the junction and corner ones with the ink grid around the decision)"
+                if cfg.context_grid
+                else ""
+            )
+            + (
+                f"; {cfg.members} brush members (m0, m1, ...: the mean of their logits, seeds"
+                f" {cfg.seed}-{cfg.seed + cfg.members - 1}); {cfg.ensemble_with}'s face gate"
+                " (gate.*) sends print glyphs to its print member (print.*)"
+                if cfg.members > 1
+                else f"; a face gate (logistic, gate.*) sends brush glyphs to {cfg.ensemble_with}'s"
                 " members (m0, m1: the mean of their logits) and print glyphs to this run's"
                 " (print.*)"
                 if cfg.print_faces
@@ -487,10 +562,16 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
                 if cfg.hold_out_complex
                 else ""
             ),
-            "characters_trained": int(data["stats"][2]) if len(data["stats"]) > 2 else cfg.glyphs,
+            "characters_trained": stats["characters"],
             "complex_renders": f"{cfg.complex_renders} augmented renders of each character of"
             f" >= {COMPLEX_MIN} strokes, 1 of the others",
-            "labels": "hanzi-writer-data 2.0.1 medians matched to skeleton pieces"
+            "labels": "hanzi-writer-data 2.0.1 medians"
+            + (
+                ", each matched to its path over the skeleton graph, each piece labelled with"
+                " the path it lies on"
+                if cfg.matched_labels
+                else ", each piece labelled with the nearest"
+            )
             + (
                 "; in the print faces, the medians registered onto the glyph as the known-"
                 "character mode does (calli.decompose.reference), untrusted registrations"
@@ -502,17 +583,17 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
             + [f"{FONTS[f].family} ({cfg.print_glyphs} characters)" for f in cfg.print_faces],
             "compounds": cfg.composites,
             "augmentation": "as calli.bench.train_order._augment",
-            "glyphs_rendered": int(data["stats"][0]),
+            "glyphs_rendered": stats["glyphs"],
         },
         "steps": {"epochs": cfg.epochs, "batch": cfg.batch, "optimizer": "AdamW"},
         "time_s": {
-            "data": round(float(data["stats"][1]), 1),
+            "data": round(stats["data_s"], 1),
             "training": round(time.time() - t0, 1),
         },
         "scores": {**info, **({"gate": gate_scores} if gate_scores else {})},
         "decoding": {
             k: getattr(learned_seg, k)
-            for k in ("SURE", "CORNER_SURE", "SPUR_P", "PRUNE_PX", "STUB_K")
+            for k in ("SURE", "CORNER_SURE", "PRINT_CORNER_SURE", "SPUR_P", "PRUNE_PX", "STUB_K")
         },
     }
     write_atomic(weights.with_suffix(".json"), json.dumps(card, indent=1) + "\n")

@@ -115,14 +115,36 @@ def train_seg(
         int, typer.Option("--composites", min=0, help="Synthetic compounds of the characters.")
     ] = 0,
     print_faces: Annotated[
-        str, typer.Option("--print-faces", help="Comma-separated print faces ('' for none).")
-    ] = "uming,noto-serif,noto-sans",
+        str,
+        typer.Option(
+            "--print-faces", help="Comma-separated print faces for a print member (seg-v4)."
+        ),
+    ] = "",
     print_glyphs: Annotated[
         int, typer.Option("--print-glyphs", min=0, help="Training characters per print face.")
     ] = 800,
     ensemble_with: Annotated[
         str, typer.Option("--ensemble-with", help="Weights shipped beside the new model.")
-    ] = "seg-v3",
+    ] = "seg-v4",
+    members: Annotated[
+        int, typer.Option("--members", min=1, help="Brush members (seeds seed, seed+1, ...).")
+    ] = 2,
+    complex_renders: Annotated[
+        int, typer.Option("--complex-renders", min=1, help="Renders of each complex character.")
+    ] = 1,
+    hold_out_complex: Annotated[
+        bool, typer.Option("--hold-out-complex/--no-hold-out-complex")
+    ] = False,
+    matched_labels: Annotated[
+        bool,
+        typer.Option(
+            "--matched-labels/--nearest-labels",
+            help="Label pieces by the medians' paths over the skeleton (seg-v5) or the nearest.",
+        ),
+    ] = True,
+    grid: Annotated[
+        bool, typer.Option("--grid/--no-grid", help="Read the ink around each decision.")
+    ] = True,
     resume: Annotated[bool, typer.Option("--resume/--no-resume")] = True,
 ) -> None:
     """Train the learned segmentation (junction pairs, corner cuts) on hanzi-writer-data."""
@@ -140,6 +162,11 @@ def train_seg(
             print_faces=faces,
             print_glyphs=print_glyphs,
             ensemble_with=ensemble_with,
+            members=members,
+            complex_renders=complex_renders,
+            hold_out_complex=hold_out_complex,
+            matched_labels=matched_labels,
+            context_grid=grid,
         )
         path = train(cfg, out, resume=resume, log=log)
         log(f"weights: {path} (copy it and its .json card to weights/ to ship them)")

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from calli.decompose.learned import mlp
+from calli.decompose.learned_seg_rows import N_GRID, ink_grid
 from calli.errors import InputError
 
-WEIGHTS_NAME = "seg-v4"
+WEIGHTS_NAME = "seg-v5"
 WORK = 256.0
-N_JUNCTION = 17
-N_CORNER = 16
+N_JUNCTION = 17 + N_GRID
+N_CORNER = 16 + N_GRID
 N_SPUR = 17
 #: Junction branches to a free end shorter than this many radii are spur candidates.
 SPUR_MAX_K = 6.0
@@ -35,8 +36,10 @@ SPUR_P = 0.5
 STUB_K = 3.0
 #: How sure (|logit|) the junction model must be to overrule the rules' decision.
 SURE = 1.0
-#: How sure the corner model must be (seg-v3; seg-v2 used SURE).
-CORNER_SURE = 2.0
+#: How sure the corner model must be (seg-v5, chosen on 4200–4399; seg-v3 and v4: 2; seg-v2 used
+#: SURE); PRINT_CORNER_SURE for a print glyph (seg-v4's print member, decoded as seg-v4 did).
+CORNER_SURE = 3.0
+PRINT_CORNER_SURE = 2.0
 #: The finish drops strokes that add fewer own ink px than this (stubs left at junctions); one
 #: that continues a kept stroke lengthens it instead (``FinishRecipe.prune_continue``).
 PRUNE_PX = 80
@@ -122,11 +125,12 @@ def junction_features(g, dt, node, hes, dirs, r, rule, i, j) -> np.ndarray:
             g.centre[node][0] / WORK,
             g.centre[node][1] / WORK,
             float(hes[i][0] == hes[j][0]),  # both ends of one edge (a loop)
+            *ink_grid(dt, g.centre[node], r),
         ]
     )
 
 
-def corner_features(pts, vs, k, arc, rule_cuts, r_med) -> np.ndarray:
+def corner_features(pts, vs, k, arc, rule_cuts, r_med, dt=None) -> np.ndarray:
     """Features of cutting the chain ``pts`` at its Douglas–Peucker vertex ``vs[k]``."""
     from calli.decompose.polyline import direction_class
 
@@ -154,6 +158,7 @@ def corner_features(pts, vs, k, arc, rule_cuts, r_med) -> np.ndarray:
             float(cb in classes),
             pts[vs[k]][0] / WORK,
             pts[vs[k]][1] / WORK,
+            *ink_grid(dt, pts[vs[k]], r_med),
         ]
     )
 
@@ -472,13 +477,13 @@ def learned_split(w, sure: float = CORNER_SURE, detours: dict | None = None):
 
     corner = scorer(w, "corner")
 
-    def split(pts, eps, min_piece):
-        return splice(cut(pts, eps, min_piece), detours or {})
+    def split(pts, eps, min_piece, dt=None):
+        return splice(cut(pts, eps, min_piece, dt), detours or {})
 
-    def cut(pts, eps, min_piece):
+    def cut(pts, eps, min_piece, dt):
         if len(pts) < 3:
             return [pts]
-        vs, x, rule = corner_rows(pts, eps, min_piece)
+        vs, x, rule = corner_rows(pts, eps, min_piece, dt)
         if len(vs) < 3:
             return [pts]
         p = corner(x)
@@ -494,13 +499,18 @@ def decompose(
     path: str | None = None,
     sure: float = SURE,
     spur_p: float = SPUR_P,
-    corner_sure: float = CORNER_SURE,
+    corner_sure: float | None = None,
 ):
     """:func:`decompose_skeleton` with the learned spurs, pairing and cuts (``sure``: how sure
-    the junction model must be to overrule the rules; ``corner_sure`` the corner model)."""
+    the junction model must be to overrule the rules; ``corner_sure`` the corner model, by
+    default CORNER_SURE, or PRINT_CORNER_SURE where the face gate sends the glyph to the print
+    member)."""
     from calli.decompose.skeleton import decompose_skeleton
 
-    w = for_face(load(path), mask)
+    base = load(path)
+    w = for_face(base, mask)
+    if corner_sure is None:
+        corner_sure = CORNER_SURE if w is base else PRINT_CORNER_SURE
     detours: dict = {}
     pair = learned_pair(w, sure, spur_p, detours)
     split = learned_split(w, corner_sure, detours)

@@ -54,33 +54,31 @@ def which_stroke(points: np.ndarray, trees: list, tol: float) -> int:
     return arg if means[arg] <= tol else -1
 
 
-def recorders(medians_work: list[np.ndarray], r_scale: float):
+def recorders(medians_work: list[np.ndarray], r_scale: float, matched: bool = False):
     """(pair, split, rows): rule decisions as usual, each candidate's features and label in rows.
 
-    ``medians_work``: GT medians in the skeleton's pixel-index frame of the working canvas.
+    ``medians_work``: GT medians in the skeleton's pixel-index frame of the working canvas;
+    ``matched``: label by the medians' paths over the skeleton graph (:class:`Labeller`).
     """
-    from scipy.spatial import cKDTree
-
     from calli.decompose.polyline import radius_at
     from calli.decompose.skeleton import split_by_grammar
     from calli.decompose.skeleton_graph import pair_branches
-    from calli.geometry import resample_polyline
 
-    dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
+    lab = Labeller(medians_work, r_scale, matched)
     rows = {"junction": [], "corner": [], "spur": []}
 
     def pair(g, dt):
+        lab.on_graph(g, dt)
         # Spurs first, and those the GT calls overshoots go, as decoding drops them.
         deg = g.degrees()
         ids_at: dict = {}  # node → {half-edge: GT stroke}
         for node, hes, _dirs, r, _rule in junctions(g, dt):
-            tol = LABEL_TOL * max(r, r_scale)
-            ids_at[node] = {he: which_stroke(branch_points(g, he, r), dense, tol) for he in hes}
+            ids_at[node] = {he: lab.stroke(branch_points(g, he, r), r) for he in hes}
         for he, x in spur_candidates(g, dt):
             e = g.edges[he[0]]
             node = e.u if he[1] == 0 else e.v
             r = max(radius_at(dt, g.centre[node]), r_scale)
-            y = spur_label(g, he, dense, r, ids_at[node])
+            y = spur_label(g, he, lab.dense, r, ids_at[node])
             if not math.isnan(y):
                 rows["spur"].append((x, y))
                 if y > 0.5 and deg[node] > 2:
@@ -88,8 +86,7 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                     deg[e.u] -= 1
                     deg[e.v] -= 1
         for node, hes, dirs, r, rule in junctions(g, dt):
-            tol = LABEL_TOL * max(r, r_scale)
-            ids = [which_stroke(branch_points(g, he, r), dense, tol) for he in hes]
+            ids = [lab.stroke(branch_points(g, he, r), r) for he in hes]
             for i in range(len(hes)):
                 for j in range(i + 1, len(hes)):
                     if ids[i] < 0 or ids[j] < 0:
@@ -98,20 +95,120 @@ def recorders(medians_work: list[np.ndarray], r_scale: float):
                     rows["junction"].append((x, float(ids[i] == ids[j])))
         return pair_branches(g, dt)
 
-    def split(pts, eps, min_piece):
+    def split(pts, eps, min_piece, dt=None):
         if len(pts) >= 3:
             vs, arc, rule_cuts, r_med = corner_candidates(pts, eps, min_piece)
-            tol = LABEL_TOL * max(r_med, r_scale)
             for k in range(1, len(vs) - 1):
                 lo, mid, hi = vs[k - 1], vs[k], vs[k + 1]
                 cut = max(1, int(r_med))
                 before = pts[lo : max(lo + 1, mid - cut)]
                 after = pts[min(hi, mid + cut) : hi + 1]
-                a, b = which_stroke(before, dense, tol), which_stroke(after, dense, tol)
+                a, b = lab.stroke(before, r_med), lab.stroke(after, r_med)
                 if a < 0 or b < 0:
                     continue
-                x = corner_features(pts, vs, k, arc, rule_cuts, r_med)
+                x = corner_features(pts, vs, k, arc, rule_cuts, r_med, dt)
                 rows["corner"].append((x, float(a != b)))
         return split_by_grammar(pts, eps, min_piece)
 
     return pair, split, rows
+
+
+def matched_paths(g, dt, medians_work: list[np.ndarray], r_scale: float) -> list[np.ndarray]:
+    """Each GT median's path over the skeleton graph ``g``: the cheapest walk along the graph's
+    points from near the median's start to near its end, each step costing its length times
+    ``1 + (d / σ)²`` (``d`` the point's distance from the median, σ the ink's median radius), so
+    the walk hugs its median and cannot jump between pieces the way a nearest-median vote can
+    in a crowded glyph. An empty array where no graph point lies near the median."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
+    from calli.decompose.polyline import radius_at
+    from calli.geometry import resample_polyline
+
+    pts, a, b = [], [], []
+    anchor: dict[int, int] = {}  # node → index of its centre
+
+    def node_index(n: int) -> int:
+        if n not in anchor:
+            anchor[n] = len(pts)
+            pts.append(np.asarray(g.centre[n], float))
+        return anchor[n]
+
+    for e in g.edges:
+        if not e.alive or len(e.pts) == 0:
+            continue
+        iu, iv = node_index(e.u), node_index(e.v)
+        base = len(pts)
+        pts.extend(np.asarray(e.pts, float))
+        k = len(e.pts)
+        a.extend([iu, *range(base, base + k - 1), base + k - 1])
+        b.extend([base, *range(base + 1, base + k), iv])
+    if not pts:
+        return [np.zeros((0, 2)) for _ in medians_work]
+    P = np.asarray(pts)
+    a, b = np.asarray(a), np.asarray(b)
+    step = np.linalg.norm(P[a] - P[b], axis=1) + 1e-3
+    sigma = max(float(np.median([radius_at(dt, p) for p in P[:: max(1, len(P) // 200)]])), r_scale)
+    tree = cKDTree(P)
+    n = len(P)
+    out = []
+    for m in medians_work:
+        m = np.asarray(m, float)
+        dense = resample_polyline(m, 1.0) if len(m) > 1 else m
+        d = cKDTree(dense).query(P)[0]
+        c = 1.0 + (d / sigma) ** 2
+        w = step * 0.5 * (c[a] + c[b])
+        ends = []
+        for q in (m[0], m[-1]):
+            near = tree.query_ball_point(q, 3.0 * sigma)
+            if not near:
+                near = [int(tree.query(q)[1])]
+            dq = np.linalg.norm(P[near] - q, axis=1)
+            ends.append((np.asarray(near), dq + dq**2 / sigma))
+        s, t = n, n + 1
+        rows = np.concatenate([a, b, np.full(len(ends[0][0]), s), ends[1][0]])
+        cols = np.concatenate([b, a, ends[0][0], np.full(len(ends[1][0]), t)])
+        data = np.concatenate([w, w, ends[0][1], ends[1][1]])
+        mat = coo_matrix((data, (rows, cols)), shape=(n + 2, n + 2)).tocsr()
+        dist, pred = dijkstra(mat, indices=s, return_predecessors=True)
+        if not np.isfinite(dist[t]):
+            out.append(np.zeros((0, 2)))
+            continue
+        path, k = [], int(pred[t])
+        while k != s and k >= 0:
+            path.append(k)
+            k = int(pred[k])
+        out.append(P[path[::-1]])
+    return out
+
+
+class Labeller:
+    """Which GT stroke a run of skeleton points follows: by the least mean distance to the GT
+    medians (``matched=False``, the labels seg-v1…v4 trained on), or to each median's path
+    over the skeleton graph (:func:`matched_paths`), set per glyph by :meth:`on_graph`."""
+
+    def __init__(self, medians_work: list[np.ndarray], r_scale: float, matched: bool = False):
+        from scipy.spatial import cKDTree
+
+        from calli.geometry import resample_polyline
+
+        self.medians = medians_work
+        self.r_scale = r_scale
+        self.matched = matched
+        self.dense = [cKDTree(resample_polyline(m, 1.0) if len(m) > 1 else m) for m in medians_work]
+        self.trees = self.dense
+
+    def on_graph(self, g, dt) -> None:
+        if not self.matched:
+            return
+        from scipy.spatial import cKDTree
+
+        paths = matched_paths(g, dt, self.medians, self.r_scale)
+        self.trees = [cKDTree(p) if len(p) else t for p, t in zip(paths, self.dense, strict=True)]
+
+    def tol(self, r: float) -> float:
+        return LABEL_TOL * max(r, self.r_scale)
+
+    def stroke(self, points: np.ndarray, r: float) -> int:
+        return which_stroke(points, self.trees, self.tol(r))

@@ -21,6 +21,35 @@ import numpy as np
 
 WORK = 256.0  # = learned_seg.WORK
 
+#: The ink around a junction or corner, sampled on a GRID × GRID lattice GRID_STEP radii apart
+#: (:func:`ink_grid`), ends the junction and corner rows (seg-v1…v4 read only the columns
+#: before it).
+GRID = 7
+GRID_STEP = 1.25
+N_GRID = GRID * GRID
+N_CORNER = 16 + N_GRID  # = learned_seg.N_CORNER
+
+
+_GRID_OFFS = np.stack(
+    np.meshgrid(np.arange(GRID) - GRID // 2, np.arange(GRID) - GRID // 2), -1
+).reshape(-1, 2)
+
+
+def ink_grid(dt, c, r: float) -> np.ndarray:
+    """(N_GRID,): the ink's depth (the distance transform over ``r``, capped at 2, halved) at a
+    lattice of points ``GRID_STEP * r`` apart centred on ``c`` (x, y in pixel indices), row by
+    row; 0 off the ink and off the canvas. What a box or a crowd of strokes looks like around a
+    decision, which the hand-built features cannot say. ``c`` of shape (K, 2): (K, N_GRID)."""
+    c = np.asarray(c, float)
+    if dt is None:
+        return np.zeros((*c.shape[:-1], N_GRID))
+    h, w = dt.shape
+    q = np.rint(c[..., None, :] + _GRID_OFFS * (GRID_STEP * r)).astype(int)
+    ok = (q[..., 0] >= 0) & (q[..., 0] < w) & (q[..., 1] >= 0) & (q[..., 1] < h)
+    out = np.zeros(q.shape[:-1])
+    out[ok] = np.minimum(dt[q[..., 1][ok], q[..., 0][ok]] / r, 2.0) / 2.0
+    return out
+
 
 @dataclass
 class Junction:
@@ -36,6 +65,7 @@ class Junction:
     dirs: list[np.ndarray]
     far: list[int]
     turn: list[list[float]]  # degrees turned going on from branch i into branch j
+    grid: list[float]  # learned_seg.ink_grid around the node
 
     def alive(self, g) -> Junction | None:
         """This junction less its dead branches; None when fewer than 3 are left."""
@@ -54,6 +84,7 @@ class Junction:
             [self.dirs[k] for k in keep],
             [self.far[k] for k in keep],
             [[self.turn[a][b] for b in keep] for a in keep],
+            self.grid,
         )
 
 
@@ -78,7 +109,8 @@ def junction_table(g, dt) -> list[Junction]:
         far = [g.edges[e].v if end == 0 else g.edges[e].u for e, end in hes]
         lens = [path_length(p) for p in lines]
         centre = (g.centre[n][0] / WORK, g.centre[n][1] / WORK)
-        out.append(Junction(n, centre, r, hes, lines, lens, dirs, far, turn))
+        grid = ink_grid(dt, g.centre[n], r).tolist()
+        out.append(Junction(n, centre, r, hes, lines, lens, dirs, far, turn, grid))
     return out
 
 
@@ -164,12 +196,13 @@ def junction_rows(J: Junction, deg, rule: dict[int, int]):
                 abs(best[i] - best[j]) / 180.0,
                 *J.centre,
                 float(J.hes[i][0] == J.hes[j][0]),
+                *J.grid,
             ]
         )
     return cand, rows
 
 
-def corner_rows(pts: np.ndarray, eps: float, min_piece: float):
+def corner_rows(pts: np.ndarray, eps: float, min_piece: float, dt=None):
     """(corners, rows (C, N_CORNER), the rules' cut at each) of a chain of ≥ 3 points:
     ``learned_seg.corner_candidates`` and ``corner_features`` for all its corners at once,
     the rules' cuts (``skeleton.split_by_grammar``) from the same corners."""
@@ -178,7 +211,7 @@ def corner_rows(pts: np.ndarray, eps: float, min_piece: float):
 
     vs = corners(pts, eps, min_piece)
     if len(vs) < 3:
-        return vs, np.zeros((0, 16)), []
+        return vs, np.zeros((0, N_CORNER)), []
     arc = cumulative_length(pts)
     d = pts[vs[1:]] - pts[vs[:-1]]  # (V - 1, 2): the pieces between corners
     norm = np.hypot(d[:, 0], d[:, 1])
@@ -220,6 +253,7 @@ def corner_rows(pts: np.ndarray, eps: float, min_piece: float):
             np.array([c in classes for c in cls[:-1]], float),
             np.array([c in classes for c in cls[1:]], float),
             pts[at] / WORK,
+            ink_grid(dt, pts[at], min_piece / 2.0),
         ]
     )
     return vs, x, rule

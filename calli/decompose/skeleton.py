@@ -219,7 +219,7 @@ def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stro
     """Ordered strokes of a boolean ink mask, in its continuous px (pixel (i, j) has its
     centre at (j + 0.5, i + 0.5), as calli's renderer draws).
 
-    ``pair(g, dt)`` and ``split(pts, eps, min_piece)`` replace steps 4 and 5 (default: the
+    ``pair(g, dt)`` and ``split(pts, eps, min_piece, dt)`` replace steps 4 and 5 (default: the
     rules, :func:`pair_branches` and :func:`split_by_grammar`); :mod:`calli.decompose.learned_seg`
     passes learned ones."""
     pair = pair or pair_branches
@@ -243,7 +243,7 @@ def decompose_skeleton(mask: np.ndarray, *, pair=None, split=None) -> tuple[Stro
             polys.extend(orient(piece) for piece in split_by_grammar(pts, eps, min_piece, vs))
     else:
         for pts in lines:
-            polys.extend(orient(piece) for piece in split(pts, eps, min_piece))
+            polys.extend(orient(piece) for piece in split(pts, eps, min_piece, dt))
     for n in g.lone:  # a lone skeleton pixel: a dot
         c = g.centre[n]
         r = radius_at(dt, c)
