@@ -56,6 +56,12 @@ def test_an_unknown_print_face_is_one_line_before_any_training(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_print_faces_with_several_brush_members_is_one_line_before_any_training(tmp_path):
+    res = run("train", "seg", "--out", str(tmp_path / "run"), "--print-faces", "uming")
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1 and "members" in res.stderr
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_huge_image_is_refused_from_its_header(tmp_path):
     from PIL import Image
 
