@@ -441,8 +441,12 @@ def fit_mlp(x, y, cfg, ckpt: Path, resume: bool, log, name: str) -> tuple[dict, 
     return arrays, {"dims": dims, "rows": len(y), "positives": float(y.mean()), **scores}
 
 
-#: The junction and corner rows' columns before the ink grid (what seg-v1…v4 read).
-PLAIN_COLUMNS = {"spur": None, "junction": 17, "corner": 16}
+def _plain_columns(name: str) -> int | None:
+    """How many of a ``name`` row's columns come before the ink grid (what seg-v1…v4 read);
+    None for a spur row, which has no grid."""
+    from calli.decompose.learned_seg_rows import N_CORNER, N_GRID, N_JUNCTION
+
+    return {"junction": N_JUNCTION - N_GRID, "corner": N_CORNER - N_GRID}.get(name)
 
 
 def _fit_members(cfg: SegConfig, out_dir: Path, resume: bool, log) -> tuple[dict, dict, dict]:
@@ -470,8 +474,8 @@ def _fit_members(cfg: SegConfig, out_dir: Path, resume: bool, log) -> tuple[dict
         t0 = time.time()
         for name in ("spur", "junction", "corner"):
             x = data[f"{name}.x"]
-            if not cfg.context_grid and PLAIN_COLUMNS[name]:
-                x = x[:, : PLAIN_COLUMNS[name]]
+            if not cfg.context_grid and _plain_columns(name):
+                x = x[:, : _plain_columns(name)]
             a, i = fit_mlp(x, data[f"{name}.y"], sub, folder / f"{name}.pt", resume, log, name)
             arrays.update({prefix + k: v for k, v in a.items()})
             info[prefix + name] = i
@@ -496,11 +500,11 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
     from calli.io import write_atomic
     from calli.sources import FONTS
 
-    if cfg.members < 1 or (cfg.members > 1 and cfg.print_faces):
+    if cfg.members > 1 and cfg.print_faces:
         raise UsageError("print faces train one member (members 1); brush members need none")
     torch.set_num_threads(1)
     arrays, info, stats = _fit_members(cfg, out_dir, resume, log)
-    t0 = time.time() - stats["fit_s"]  # the training time: the fits, then the gate
+    t_gate = time.time()  # the training time: the fits, then the gate
     gate_scores = None
     base = (
         learned_seg.load(str(learned_seg.weights_path(cfg.ensemble_with)))
@@ -588,7 +592,7 @@ def train(cfg: SegConfig, out_dir: Path, resume: bool = True, log=print) -> Path
         "steps": {"epochs": cfg.epochs, "batch": cfg.batch, "optimizer": "AdamW"},
         "time_s": {
             "data": round(stats["data_s"], 1),
-            "training": round(time.time() - t0, 1),
+            "training": round(stats["fit_s"] + time.time() - t_gate, 1),
         },
         "scores": {**info, **({"gate": gate_scores} if gate_scores else {})},
         "decoding": {

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from calli.decompose.learned import mlp
-from calli.decompose.learned_seg_rows import N_GRID, ink_grid
+from calli.decompose.learned_seg_rows import N_CORNER as N_CORNER  # the rows' widths, re-exported
+from calli.decompose.learned_seg_rows import N_JUNCTION as N_JUNCTION
+from calli.decompose.learned_seg_rows import ink_grid
 from calli.errors import InputError
 
 WEIGHTS_NAME = "seg-v5"
 WORK = 256.0
-N_JUNCTION = 17 + N_GRID
-N_CORNER = 16 + N_GRID
 N_SPUR = 17
 #: Junction branches to a free end shorter than this many radii are spur candidates.
 SPUR_MAX_K = 6.0

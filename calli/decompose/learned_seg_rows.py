@@ -27,7 +27,9 @@ WORK = 256.0  # = learned_seg.WORK
 GRID = 7
 GRID_STEP = 1.25
 N_GRID = GRID * GRID
-N_CORNER = 16 + N_GRID  # = learned_seg.N_CORNER
+#: A junction pair's and a corner's row: the hand-built features, then the grid.
+N_JUNCTION = 17 + N_GRID
+N_CORNER = 16 + N_GRID
 
 
 _GRID_OFFS = np.stack(
